@@ -1,0 +1,142 @@
+/* flexarm.h: public interface of the flexarm C runtime.
+ *
+ * One vocabulary with the Python side: q (flexible coordinates), u = [theta, q3 .. q_{2N+2}] (n = 2N+1
+ * generalized coordinates), ud = du/dt, x = [u, ud] (nx = 2n), tau the hub torque.
+ *
+ * Lifetimes: flexarm_params (physical, set by the user), flexarm_cache (computed once per parameter set
+ * by flexarm_arm_init), per-step work (inside flexarm_arm / flexarm_sim, allocated at init), stats.
+ * Per-step functions never allocate, print or lock; they return a FLEXARM_* status.
+ */
+#ifndef FLEXARM_H
+#define FLEXARM_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* ---- status codes ---------------------------------------------------------------------------- */
+enum {
+    FLEXARM_OK = 0,
+    FLEXARM_ERR_ARG = -1,        /* bad argument (null pointer, bad size, bad option) */
+    FLEXARM_ERR_NOT_PD = -2,     /* mass matrix (or an update denominator) not positive definite */
+    FLEXARM_ERR_NONFINITE = -3,  /* a non-finite value appeared in a state or result */
+    FLEXARM_ERR_NOMEM = -4,      /* allocation failed (init only) */
+    FLEXARM_ERR_MISMATCH = -5,   /* plant and controller (or map) do not fit together */
+    FLEXARM_ERR_SYS = -6,        /* a system call failed (real-time loop) */
+    FLEXARM_ERR_INTERRUPTED = -7 /* stopped on request (signal) */
+};
+
+/* How M(u)^-1 v is computed. Both use the rank-two update of Appendix A on top of M_bar_0. */
+enum {
+    FLEXARM_MINV_BANDED = 0, /* O(N): arrow (banded + dense first row/column) factorization of M_bar_0 */
+    FLEXARM_MINV_DENSE = 1   /* O(N^2): the paper's precomputed dense M_bar_0^-1 */
+};
+
+/* Half bandwidth of the flexible block of M_bar_0 and K (Hermite elements couple 4 neighbouring dofs). */
+#define FLEXARM_BAND 3
+
+/* ---- physical parameters (SI) ---------------------------------------------------------------- */
+typedef struct flexarm_params {
+    double L;       /* m, beam length */
+    double EI;      /* N m^2, flexural rigidity */
+    double rho;     /* kg/m, mass per length */
+    double Ih;      /* kg m^2, hub inertia */
+    double m;       /* kg, tip payload */
+    double damping; /* s, Kelvin-Voigt coefficient beta: structural force beta K ud */
+} flexarm_params;
+
+/* ---- cache: computed once per parameter set (depends on L, rho, Ih and N only; not on m) ------- */
+typedef struct flexarm_cache {
+    int n;              /* number of generalized coordinates, 2N+1 */
+    double m11_0;       /* kg m^2, (1,1) entry of M_bar_0: Ih + rho L^3/3 */
+    double *g;          /* n-1, kg m: first row of M_bar_0 without its (1,1) entry */
+    double *band;       /* (n-1) x (FLEXARM_BAND+1), banded Cholesky factor of the flexible block M_qq of
+                           M_bar_0: band[i*(FLEXARM_BAND+1) + k] = Lchol[i][i-k], k = 0 the diagonal */
+    double *gw;         /* n-1, m: M_qq^-1 g */
+    double schur_inv;   /* 1/(kg m^2): 1 / (m11_0 - g^T M_qq^-1 g) */
+    double *w1;         /* n: M_bar_0^-1 e1 */
+    double *w2;         /* n: M_bar_0^-1 d2, d2 = L e1 + e_tip */
+    double g11;         /* e1^T M_bar_0^-1 e1 */
+    double g12;         /* e1^T M_bar_0^-1 d2 */
+    double g22;         /* d2^T M_bar_0^-1 d2 */
+    double *ainv;       /* n x n, row-major: dense M_bar_0^-1 (the paper's path) */
+} flexarm_cache;
+
+struct flexarm_model;
+
+/* A model instance: descriptor, parameters, cache and per-step work. Not shared between threads. */
+typedef struct flexarm_arm {
+    const struct flexarm_model *model;
+    flexarm_params params;
+    int minv_method;    /* FLEXARM_MINV_BANDED or FLEXARM_MINV_DENSE */
+    flexarm_cache cache;
+    double *work;       /* 6 nx doubles: RK4 stages and scratch */
+    void *block;        /* owned allocation behind cache and work */
+} flexarm_arm;
+
+/* The nonlinear feedback controller of section 3 (law (24)/(26)), evaluated on its own model `arm`.
+ * arm->params.m is the payload the controller believes (known-payload case: the actual one; unknown-payload
+ * case: the nominal one); M0 is the model at rest under m_nominal. */
+typedef struct flexarm_ctrl {
+    const flexarm_arm *arm; /* controller's own model (borrowed) */
+    double m_nominal;       /* kg, payload of M0 */
+    double theta_ref;       /* rad, X_ref = [theta_ref, 0, ..., 0] */
+    double eps;             /* eps of (26), in torque-gain units squared */
+    double *F;              /* nx, N m per state unit: linear gain, tau_lin = F e */
+    double *P;              /* nx x nx, row-major, symmetric positive definite: Lyapunov matrix of (22) */
+    void *block;            /* owned allocation behind F and P */
+} flexarm_ctrl;
+
+/* ---- per-N model descriptor (one per generated N) ---------------------------------------------- */
+typedef struct flexarm_model {
+    int N;                  /* number of elements */
+    int n;                  /* 2N+1 */
+    int nx;                 /* 2n */
+    const char *input_hash; /* hash of the derivation inputs stamped into the generated file */
+    void (*mass_matrix)(const flexarm_params *p, const double *u, double *M);            /* n x n */
+    void (*mass_matrix_bar0)(const flexarm_params *p, double *M);                        /* n x n, m = 0, rest */
+    void (*stiffness_matrix)(const flexarm_params *p, double *K);                        /* n x n */
+    void (*coriolis_matrix)(const flexarm_params *p, const double *u, const double *ud, double *C);
+    void (*coriolis_vector)(const flexarm_params *p, const double *u, const double *ud, double *Cud);
+    void (*energy)(const flexarm_params *p, const double *u, const double *ud, double *TV); /* [T, V] J */
+    void (*forcing)(const flexarm_params *p, const double *u, const double *ud, double tau, double *f);
+    double (*rank_one_coeff)(const flexarm_params *p, const double *u); /* s = q^T D q, kg m^2 */
+    int (*minv_apply)(const flexarm_arm *arm, double s, double m, const double *v, double *out);
+    int (*minv_apply_dense)(const flexarm_arm *arm, double s, double m, const double *v, double *out);
+    int (*accel)(const flexarm_arm *arm, const double *u, const double *ud, double tau, double *udd);
+    int (*state_derivative)(const flexarm_arm *arm, const double *x, double tau, double *xdot);
+    int (*ctrl_step)(const flexarm_ctrl *c, const double *x, double *tau, double *parts);
+} flexarm_model;
+
+/* ---- model runtime (csrc/model.c) -------------------------------------------------------------- */
+/* Built-in descriptor for N, or NULL when N was not compiled into this extension. */
+const flexarm_model *flexarm_model_get(int N);
+int flexarm_arm_init(flexarm_arm *arm, const flexarm_model *model, const flexarm_params *p, int minv_method);
+void flexarm_arm_free(flexarm_arm *arm);
+int flexarm_arm_set_params(flexarm_arm *arm, const flexarm_params *p); /* recomputes the cache; init only */
+int flexarm_minv_apply(const flexarm_arm *arm, const double *u, const double *v, double *out);
+int flexarm_accel(const flexarm_arm *arm, const double *u, const double *ud, double tau, double *udd);
+int flexarm_state_derivative(const flexarm_arm *arm, const double *x, double tau, double *xdot);
+/* One classic RK4 step of length dt [s] with tau held; x_out may alias x. */
+int flexarm_rk4_step(flexarm_arm *arm, const double *x, double tau, double dt, double *x_out);
+/* Batched helpers over K states (rows), for the Python API. */
+int flexarm_accel_batch(const flexarm_arm *arm, int K, const double *U, const double *UD, const double *tau,
+                        double *UDD);
+int flexarm_state_derivative_batch(const flexarm_arm *arm, int K, const double *X, const double *tau,
+                                   double *XDOT);
+
+/* ---- controller runtime (csrc/ctrl.c) ---------------------------------------------------------- */
+int flexarm_ctrl_init(flexarm_ctrl *c, const flexarm_arm *arm, double m_nominal, double theta_ref, double eps,
+                      const double *F, const double *P);
+void flexarm_ctrl_free(flexarm_ctrl *c);
+/* tau = F e + p_eps(e); parts (nullable, 2) = [F e, p_eps]. */
+int flexarm_ctrl_step(const flexarm_ctrl *c, const double *x, double *tau, double *parts);
+int flexarm_ctrl_step_batch(const flexarm_ctrl *c, int K, const double *X, double *tau, double *parts);
+
+#ifdef __cplusplus
+}
+#endif
+#endif /* FLEXARM_H */

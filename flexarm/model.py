@@ -1,0 +1,293 @@
+"""The Arm model: Python front of the generated C kernels for one N and one parameter set."""
+
+import weakref
+
+import numpy as np
+import scipy.linalg
+
+from . import _compile
+from .params import ArmParams
+
+_MINV = {"banded": 0, "dense": 1}
+
+
+def _as_array(name, value, size, batch=True):
+    """Coerce to float64 C-contiguous of shape (size,) or, if batch, (K, size); reject non-finite."""
+    try:
+        a = np.ascontiguousarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be an array of real numbers") from None
+    ok = a.shape == (size,) or (batch and a.ndim == 2 and a.shape[1] == size and a.shape[0] >= 1)
+    if not ok:
+        allowed = f"({size},)" + (f" or (K, {size})" if batch else "")
+        raise ValueError(f"{name} must have shape {allowed}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite (got NaN or inf)")
+    return a
+
+
+def _as_scalar_or_batch(name, value, K):
+    a = np.ascontiguousarray(value, dtype=float)
+    if a.ndim == 0:
+        a = np.full(K, float(a))
+    if a.shape != (K,):
+        raise ValueError(f"{name} must be a scalar or have shape ({K},), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite (got NaN or inf)")
+    return a
+
+
+def hermite(x, l):
+    """Cubic Hermite shape functions (eq. 7) and their first derivatives at local x in [0, l].
+
+    Returns
+    -------
+    psi, dpsi : ndarray, shape (4, len(x))
+    """
+    s = np.asarray(x, dtype=float) / l
+    psi = np.array([1 - 3 * s**2 + 2 * s**3, l * (s - 2 * s**2 + s**3), 3 * s**2 - 2 * s**3, l * (-s**2 + s**3)])
+    dpsi = np.array([(-6 * s + 6 * s**2) / l, 1 - 4 * s + 3 * s**2, (6 * s - 6 * s**2) / l, -2 * s + 3 * s**2])
+    return psi, dpsi
+
+
+class Arm:
+    """Finite-element model of the single-link flexible arm with N elements, evaluated by compiled kernels.
+
+    Parameters
+    ----------
+    N : int
+        Number of equal elements, >= 1. N not compiled into the extension is derived and compiled on first
+        use into the per-user cache ($XDG_CACHE_HOME/flexarm).
+    params : ArmParams
+        Physical parameters (SI).
+    minv : {"banded", "dense"}
+        How M(u)^-1 v is computed: the O(N) arrow factorization of M_bar_0 ("banded", default) or the
+        paper's precomputed dense M_bar_0^-1 ("dense"); both apply the rank-two update of Appendix A.
+
+    Notes
+    -----
+    Coordinates u = [theta, q3, q4, ..., q_{2N+2}] (n = 2N+1): theta [rad], then per node j = 1..N its
+    displacement [m] and rotation [rad]; ud = du/dt; x = [u, ud]. Methods taking u, ud or x accept a leading
+    batch axis where noted. Non-finite inputs are rejected with ValueError before they reach C.
+    """
+
+    def __init__(self, N, params=None, minv="banded"):
+        if isinstance(N, bool) or not isinstance(N, (int, np.integer)):
+            raise TypeError(f"N must be an integer >= 1, got {type(N).__name__}")
+        if N < 1:
+            raise ValueError(f"N must be an integer >= 1, got {N}")
+        if params is None:
+            params = ArmParams()
+        if not isinstance(params, ArmParams):
+            raise TypeError(f"params must be an ArmParams, got {type(params).__name__}")
+        if minv not in _MINV:
+            raise ValueError(f"minv must be one of {sorted(_MINV)}, got {minv!r}")
+        self.N = int(N)
+        self.n = 2 * self.N + 1
+        self.nx = 2 * self.n
+        self.params = params
+        self.minv = minv
+        self._ffi, self._lib = _compile.load(self.N)
+        self._model = self._lib.flexarm_model_get(self.N)
+        self._arm = self._ffi.new("flexarm_arm *")
+        cp = self._ffi.new("flexarm_params *", dict(L=params.L, EI=params.EI, rho=params.rho, Ih=params.Ih,
+                                                   m=params.m, damping=params.damping))
+        _compile.check("flexarm_arm_init", self._lib.flexarm_arm_init(self._arm, self._model, cp, _MINV[minv]))
+        self._finalizer = weakref.finalize(self, self._lib.flexarm_arm_free, self._arm)
+        self._p = self._ffi.addressof(self._arm, "params")
+        self._K = None
+
+    def __repr__(self):
+        return f"Arm(N={self.N}, params={self.params!r}, minv={self.minv!r})"
+
+    # -- helpers --------------------------------------------------------------------------------------------
+    def _ptr(self, a):
+        return self._ffi.from_buffer("double[]", a)
+
+    def _out(self, *shape):
+        return np.empty(shape, dtype=float)
+
+    @property
+    def tip_index(self):
+        """Index of y_tip = q_{2N+1} in u."""
+        return self.n - 2
+
+    def with_params(self, **changes):
+        """A new Arm with the same N and minv and some parameters changed."""
+        return Arm(self.N, self.params.with_(**changes), minv=self.minv)
+
+    # -- matrices ---------------------------------------------------------------------------------------------
+    def mass_matrix(self, u):
+        """M(u), ndarray shape (n, n) [kg, kg m, kg m^2]; u of shape (n,) or (K, n) gives (K, n, n)."""
+        u = _as_array("u", u, self.n)
+        U = np.atleast_2d(u)
+        out = self._out(U.shape[0], self.n, self.n)
+        for k in range(U.shape[0]):
+            self._model.mass_matrix(self._p, self._ptr(U[k]), self._ptr(out[k]))
+        return out if u.ndim == 2 else out[0]
+
+    def mass_matrix_bar0(self):
+        """M_bar_0: the mass matrix at rest with zero payload (Appendix A), shape (n, n)."""
+        out = self._out(self.n, self.n)
+        self._model.mass_matrix_bar0(self._p, self._ptr(out))
+        return out
+
+    def stiffness_matrix(self):
+        """K, ndarray shape (n, n) [N/m, N, N m]; zero first row and column."""
+        if self._K is None:
+            out = self._out(self.n, self.n)
+            self._model.stiffness_matrix(self._p, self._ptr(out))
+            out.setflags(write=False)
+            self._K = out
+        return self._K.copy()
+
+    def coriolis_matrix(self, u, ud):
+        """C(u, ud) of eq. (14) (Christoffel symbols), shape (n, n) or (K, n, n)."""
+        u = _as_array("u", u, self.n)
+        ud = _as_array("ud", ud, self.n)
+        U, UD = np.broadcast_arrays(np.atleast_2d(u), np.atleast_2d(ud))
+        out = self._out(U.shape[0], self.n, self.n)
+        for k in range(U.shape[0]):
+            self._model.coriolis_matrix(self._p, self._ptr(np.ascontiguousarray(U[k])),
+                                        self._ptr(np.ascontiguousarray(UD[k])), self._ptr(out[k]))
+        return out if (u.ndim == 2 or ud.ndim == 2) else out[0]
+
+    def coriolis_vector(self, u, ud):
+        """C(u, ud) ud, shape (n,) or (K, n) [N m, N]."""
+        u = _as_array("u", u, self.n)
+        ud = _as_array("ud", ud, self.n)
+        U, UD = np.broadcast_arrays(np.atleast_2d(u), np.atleast_2d(ud))
+        out = self._out(U.shape[0], self.n)
+        for k in range(U.shape[0]):
+            self._model.coriolis_vector(self._p, self._ptr(np.ascontiguousarray(U[k])),
+                                        self._ptr(np.ascontiguousarray(UD[k])), self._ptr(out[k]))
+        return out if (u.ndim == 2 or ud.ndim == 2) else out[0]
+
+    # -- dynamics ----------------------------------------------------------------------------------------------
+    def minv_apply(self, u, v):
+        """M(u)^-1 v by the rank-two update of Appendix A, shape (n,)."""
+        u = _as_array("u", u, self.n, batch=False)
+        v = _as_array("v", v, self.n, batch=False)
+        out = self._out(self.n)
+        _compile.check("minv_apply", self._lib.flexarm_minv_apply(self._arm, self._ptr(u), self._ptr(v),
+                                                                  self._ptr(out)))
+        return out
+
+    def accel(self, u, ud, tau):
+        """u_ddot = M^-1 (b tau - C ud - K u - beta K ud), shape (n,) or (K, n); tau [N m] scalar or (K,)."""
+        u = _as_array("u", u, self.n)
+        ud = _as_array("ud", ud, self.n)
+        U, UD = (np.ascontiguousarray(a) for a in np.broadcast_arrays(np.atleast_2d(u), np.atleast_2d(ud)))
+        K = U.shape[0]
+        T = _as_scalar_or_batch("tau", tau, K)
+        out = self._out(K, self.n)
+        _compile.check("accel", self._lib.flexarm_accel_batch(self._arm, K, self._ptr(U), self._ptr(UD),
+                                                              self._ptr(T), self._ptr(out)))
+        return out if (u.ndim == 2 or ud.ndim == 2) else out[0]
+
+    def state_derivative(self, x, tau):
+        """dx/dt for x = [u, ud], shape (2n,) or (K, 2n); tau [N m] scalar or (K,)."""
+        x = _as_array("x", x, self.nx)
+        X = np.atleast_2d(x)
+        T = _as_scalar_or_batch("tau", tau, X.shape[0])
+        out = self._out(X.shape[0], self.nx)
+        _compile.check("state_derivative", self._lib.flexarm_state_derivative_batch(
+            self._arm, X.shape[0], self._ptr(X), self._ptr(T), self._ptr(out)))
+        return out if x.ndim == 2 else out[0]
+
+    def rk4_step(self, x, tau, dt):
+        """One classic RK4 step of length dt [s] with tau [N m] held, shape (2n,)."""
+        x = _as_array("x", x, self.nx, batch=False)
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a finite number > 0, got {dt}")
+        if not np.isfinite(tau):
+            raise ValueError(f"tau must be finite, got {tau}")
+        out = self._out(self.nx)
+        _compile.check("rk4_step", self._lib.flexarm_rk4_step(self._arm, self._ptr(x), float(tau), float(dt),
+                                                              self._ptr(out)))
+        return out
+
+    # -- energy and outputs ------------------------------------------------------------------------------------
+    def _tv(self, u, ud):
+        u = _as_array("u", u, self.n, batch=False)
+        ud = _as_array("ud", ud, self.n, batch=False)
+        out = self._out(2)
+        self._model.energy(self._p, self._ptr(u), self._ptr(ud), self._ptr(out))
+        return out
+
+    def energy(self, u, ud):
+        """Total mechanical energy T + V [J]."""
+        return float(self._tv(u, ud).sum())
+
+    def kinetic_energy(self, u, ud):
+        """Kinetic energy T = 1/2 ud^T M(u) ud [J] (hub, beam and payload)."""
+        return float(self._tv(u, ud)[0])
+
+    def strain_energy(self, u):
+        """Strain energy V = 1/2 u^T K u [J]."""
+        return float(self._tv(u, np.zeros(self.n))[1])
+
+    def tip_deflection(self, u):
+        """y_tip = q_{2N+1} [m]; u of shape (n,) or (K, n)."""
+        u = _as_array("u", u, self.n)
+        return u[..., self.tip_index] if u.ndim == 2 else float(u[self.tip_index])
+
+    def tip_position(self, u):
+        """L theta + y_tip [m] (arc length plus deflection, the paper's definition)."""
+        u = _as_array("u", u, self.n)
+        val = self.params.L * u[..., 0] + u[..., self.tip_index]
+        return val if u.ndim == 2 else float(val)
+
+    def deflection_basis(self, xs):
+        """Matrices (W, S), each shape (len(xs), n), with w = W u and slope = S u at distances xs [m].
+
+        Built from the arm's own Hermite shape functions; the theta column is zero (deflection is measured in
+        the rotating frame).
+        """
+        xs = np.atleast_1d(np.asarray(xs, dtype=float))
+        if xs.ndim != 1 or not np.all(np.isfinite(xs)):
+            raise ValueError("xs must be a finite 1-d array of distances from the hub [m]")
+        L = self.params.L
+        if np.any(xs < 0) or np.any(xs > L * (1 + 1e-12)):
+            raise ValueError(f"xs must lie in [0, L] = [0, {L}] m, got [{xs.min()}, {xs.max()}]")
+        l = L / self.N
+        e = np.minimum((xs / l).astype(int), self.N - 1)
+        loc = np.clip(xs - e * l, 0.0, l)
+        psi, dpsi = hermite(loc, l)
+        W = np.zeros((xs.size, self.n))
+        S = np.zeros((xs.size, self.n))
+        for j in range(4):
+            dof = 2 * e + j - 1          # global q index 2e+j (0-based q1 = 0) -> u index q-1; clamp < 1
+            ok = dof >= 1
+            W[np.nonzero(ok)[0], dof[ok]] += psi[j][ok]
+            S[np.nonzero(ok)[0], dof[ok]] += dpsi[j][ok]
+        return W, S
+
+    def deflection_at(self, u, xs):
+        """Deflection w [m] and slope [rad] at distances xs [m] from the hub; each shape (len(xs),)."""
+        u = _as_array("u", u, self.n, batch=False)
+        W, S = self.deflection_basis(xs)
+        return W @ u, S @ u
+
+    # -- linear analysis ---------------------------------------------------------------------------------------
+    def linearize(self):
+        """(A0, B0) at rest, eq. (16) with C = 0, including damping: shapes (2n, 2n) and (2n, 1)."""
+        n = self.n
+        M0 = self.mass_matrix(np.zeros(n))
+        K = self.stiffness_matrix()
+        MK = np.linalg.solve(M0, K)
+        A0 = np.zeros((2 * n, 2 * n))
+        A0[:n, n:] = np.eye(n)
+        A0[n:, :n] = -MK
+        A0[n:, n:] = -self.params.damping * MK
+        B0 = np.zeros((2 * n, 1))
+        B0[n:, 0] = np.linalg.solve(M0, np.eye(n)[0])
+        return A0, B0
+
+    def natural_frequencies(self):
+        """Natural frequencies [rad/s] of the undamped linearized arm, ascending, the rigid-body 0 first."""
+        M0 = self.mass_matrix(np.zeros(self.n))
+        lam = scipy.linalg.eigh(self.stiffness_matrix(), M0, eigvals_only=True)
+        lam = np.sort(lam)
+        lam[0] = 0.0
+        return np.sqrt(np.clip(lam, 0.0, None))

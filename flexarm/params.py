@@ -1,0 +1,64 @@
+"""Physical parameters of the arm (SI units), validated once at the boundary."""
+
+from dataclasses import dataclass, replace
+import math
+
+
+def _check(name, value, *, positive=False, nonnegative=False):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        try:
+            value = float(value)
+        except (TypeError, ValueError):
+            raise TypeError(f"{name} must be a real number, got {type(value).__name__}") from None
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value}")
+    if positive and not value > 0:
+        raise ValueError(f"{name} must be > 0, got {value}")
+    if nonnegative and not value >= 0:
+        raise ValueError(f"{name} must be >= 0, got {value}")
+    return value
+
+
+@dataclass(frozen=True)
+class ArmParams:
+    """Physical parameters of a single-link flexible arm.
+
+    Parameters
+    ----------
+    L : float
+        Beam length [m], > 0.
+    EI : float
+        Flexural rigidity [N m^2], > 0.
+    rho : float
+        Mass per unit length [kg/m], > 0.
+    Ih : float
+        Hub inertia [kg m^2], >= 0.
+    m : float
+        Tip payload [kg], >= 0.
+    damping : float
+        Kelvin-Voigt (stiffness-proportional) coefficient beta [s], >= 0: a structural force beta K u_dot on
+        the beam. 0 (the paper's model) by default.
+    """
+
+    L: float = 1.0
+    EI: float = 2.0
+    rho: float = 0.1
+    Ih: float = 0.05
+    m: float = 0.1
+    damping: float = 0.0
+
+    def __post_init__(self):
+        for name in ("L", "EI", "rho"):
+            object.__setattr__(self, name, _check(name, getattr(self, name), positive=True))
+        for name in ("Ih", "m", "damping"):
+            object.__setattr__(self, name, _check(name, getattr(self, name), nonnegative=True))
+
+    def with_(self, **changes):
+        """A copy with some fields changed (validated again)."""
+        return replace(self, **changes)
+
+    @classmethod
+    def paper(cls, m=0.1, damping=0.0):
+        """The arm of the paper's section 4: L = 1 m, EI = 2 N m^2, rho = 0.1 kg/m, Ih = 0.05 kg m^2."""
+        return cls(L=1.0, EI=2.0, rho=0.1, Ih=0.05, m=m, damping=damping)
