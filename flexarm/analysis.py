@@ -1,0 +1,79 @@
+"""Linear analysis of the closed loop and step-response metrics of simulated runs."""
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.optimize
+
+from .model import Arm
+from .sim import state_map
+
+
+def closed_loop_matrix(plant, controller):
+    """A_cl of the plant (its own N and damping) linearized at rest under tau = F T_x x.
+
+    T_x = blockdiag(T, T) maps plant states to controller states through the plant's shape functions
+    (:func:`flexarm.sim.state_map`). p_eps(e) is of third order in e at rest when the controller's payload
+    equals its nominal one, so F alone is the linearization of the whole law there.
+    """
+    T = state_map(plant, controller.model)
+    nc, npl = T.shape
+    Tx = np.zeros((2 * nc, 2 * npl))
+    Tx[:nc, :npl] = T
+    Tx[nc:, npl:] = T
+    A0, B0 = plant.linearize()
+    return A0 + B0 @ controller.F.reshape(1, -1) @ Tx
+
+
+def closed_loop_eigenvalues(plant, controller):
+    """Eigenvalues of the linearized plant-controller loop, sorted by decreasing real part."""
+    ev = np.linalg.eigvals(closed_loop_matrix(plant, controller))
+    return ev[np.argsort(-ev.real)]
+
+
+def stabilizing_damping(plant, controller, beta_max=1.0, tol=1e-4):
+    """Smallest Kelvin-Voigt damping beta [s] for which the linearized loop is stable (None if none <= beta_max).
+
+    Bisection on max Re(eig); the plant's damping is replaced, everything else kept.
+    """
+    def worst(beta):
+        return closed_loop_eigenvalues(plant.with_params(damping=beta), controller)[0].real
+
+    if worst(plant.params.damping) < 0:
+        return plant.params.damping
+    lo, hi = plant.params.damping, beta_max
+    if worst(hi) >= 0:
+        return None
+    while hi - lo > tol * max(hi, 1e-9):
+        mid = 0.5 * (lo + hi)
+        if worst(mid) < 0:
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+@dataclass(frozen=True)
+class StepMetrics:
+    """Step-response figures of a run towards a reference (units of the signal)."""
+
+    settling_time_s: float       # last time |y - ref| exceeded band * |ref|, NaN if never settled
+    overshoot_pct: float         # max(y - ref)/|ref| in percent (0 if none)
+    peak_abs: float              # max |y|
+    final_error: float           # y(t_end) - ref
+
+
+def step_metrics(t, y, ref, band=0.02):
+    """Settling time (2% band by default), overshoot and final error of y(t) towards ref."""
+    t, y = np.asarray(t, dtype=float), np.asarray(y, dtype=float)
+    err = y - ref
+    scale = abs(ref) if ref != 0 else 1.0
+    outside = np.nonzero(np.abs(err) > band * scale)[0]
+    if outside.size == 0:
+        ts = 0.0
+    elif outside[-1] == len(t) - 1:
+        ts = float("nan")
+    else:
+        ts = float(t[outside[-1] + 1])
+    over = max(0.0, float(np.max(np.sign(ref) * err)) / scale * 100.0) if ref != 0 else float("nan")
+    return StepMetrics(ts, over, float(np.max(np.abs(y))), float(err[-1]))

@@ -1,0 +1,216 @@
+"""Design of the paper's nonlinear feedback controller (section 3) and its compiled step."""
+
+import weakref
+
+import numpy as np
+import scipy.linalg
+
+from . import _compile
+from .model import Arm, _as_array
+
+
+def _as_matrix(name, value, shape):
+    a = np.asarray(value, dtype=float)
+    if a.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite")
+    return a
+
+
+def _weights(A0, B0, Q, R):
+    A0 = np.asarray(A0, dtype=float)
+    if A0.ndim != 2 or A0.shape[0] != A0.shape[1]:
+        raise ValueError(f"A0 must be square, got shape {A0.shape}")
+    nx = A0.shape[0]
+    B0 = np.asarray(B0, dtype=float).reshape(nx, -1) if np.size(B0) % nx == 0 else None
+    if B0 is None:
+        raise ValueError(f"B0 must have {nx} rows")
+    Q = np.eye(nx) if Q is None else (np.asarray(Q, dtype=float) * np.eye(nx) if np.ndim(Q) == 0 else Q)
+    Q = _as_matrix("Q", Q, (nx, nx))
+    if not np.allclose(Q, Q.T, rtol=1e-12, atol=0) or np.linalg.eigvalsh(0.5 * (Q + Q.T)).min() <= 0:
+        raise ValueError("Q must be symmetric positive definite")
+    nu = B0.shape[1]
+    R = np.atleast_2d(np.asarray(R, dtype=float))
+    if R.shape == (1, 1) and nu > 1:
+        R = R[0, 0] * np.eye(nu)
+    R = _as_matrix("R", R, (nu, nu))
+    if np.linalg.eigvalsh(0.5 * (R + R.T)).min() <= 0:
+        raise ValueError("R must be symmetric positive definite (a positive number for one input)")
+    return A0, B0, 0.5 * (Q + Q.T), 0.5 * (R + R.T)
+
+
+def riccati_design(A0, B0, Q=None, R=1.0):
+    """F and P of the paper's eq. (31): P from the Riccati equation, F = -1/2 R^-1 B0^T P.
+
+    With this F (half the LQR gain) the same P solves the Lyapunov equation (22) for the same Q.
+
+    Parameters
+    ----------
+    A0 : ndarray, shape (nx, nx)
+    B0 : ndarray, shape (nx,) or (nx, nu)
+    Q : ndarray (nx, nx), scalar a (Q = a I) or None (I)
+    R : float or ndarray (nu, nu)
+
+    Returns
+    -------
+    F : ndarray, shape (nu, nx)
+    P : ndarray, shape (nx, nx), symmetric positive definite
+    """
+    A0, B0, Q, R = _weights(A0, B0, Q, R)
+    P = scipy.linalg.solve_continuous_are(A0, B0, Q, R)
+    P = 0.5 * (P + P.T)
+    F = -0.5 * np.linalg.solve(R, B0.T @ P)
+    return F, P
+
+
+def lyapunov_design(A0, B0, F, Q=None):
+    """P of eq. (22) for a given stabilizing F: P Abar + Abar^T P = -Q, Abar = A0 + B0 F.
+
+    Raises ValueError when A0 + B0 F is not asymptotically stable.
+    """
+    A0, B0, Q, _ = _weights(A0, B0, Q, 1.0)
+    F = np.atleast_2d(np.asarray(F, dtype=float))
+    F = _as_matrix("F", F, (B0.shape[1], A0.shape[0]))
+    Abar = A0 + B0 @ F
+    worst = np.linalg.eigvals(Abar).real.max()
+    if worst >= 0:
+        raise ValueError(f"F does not stabilize A0 + B0 F: largest real part of its eigenvalues is {worst:.3g}")
+    P = scipy.linalg.solve_continuous_lyapunov(Abar.T, -Q)
+    return F, 0.5 * (P + P.T)
+
+
+def mismatch_threshold(A0, B0, Q=None, R=1.0):
+    """M* = lambda_min(Q) / (2 lambda_max(P)) of eq. (23), with F and P from the Riccati equation (31)."""
+    A0, B0, Qm, Rm = _weights(A0, B0, Q, R)
+    _, P = riccati_design(A0, B0, Qm, Rm)
+    return float(np.linalg.eigvalsh(Qm).min() / (2.0 * np.linalg.eigvalsh(P).max()))
+
+
+def figure3_example():
+    """(A0, B0, R) of the paper's example (32), used for its Figure 3."""
+    return np.array([[0.0, 1.0], [1.0, 0.0]]), np.array([[0.0], [3.0]]), 2.0
+
+
+def figure3_curve(a_values):
+    """M* against a for Q = a I on the example (32) (the paper's Figure 3). Returns ndarray like a_values."""
+    A0, B0, R = figure3_example()
+    a_values = np.asarray(a_values, dtype=float)
+    if np.any(~np.isfinite(a_values)) or np.any(a_values <= 0):
+        raise ValueError("a_values must be finite and > 0")
+    return np.array([mismatch_threshold(A0, B0, a * np.eye(2), R) for a in a_values.ravel()]).reshape(
+        a_values.shape)
+
+
+class NonlinearController:
+    """The paper's law (24)/(26): tau = F e + p_eps(e), e = X - X_ref, evaluated by compiled C.
+
+    Parameters
+    ----------
+    model : Arm
+        The controller's own model (few elements), with the payload the controller believes: the actual
+        payload when it is known, the nominal one when it is not.
+    theta_ref : float
+        Reference hub angle [rad]; X_ref = [theta_ref, 0, ..., 0].
+    Q : ndarray (nx, nx), scalar or None
+        Weight of (22)/(31); None gives I.
+    R : float
+        Input weight of (31), > 0.
+    eps : float
+        The eps of (26) [(N m)^2 per (state unit)^2 of B^T P e], > 0.
+    nominal_payload : float or None
+        m0 [kg]: M0, A0 and B0 are the model at rest under m0. Default: the model's own payload.
+    F : ndarray (nx,) or None
+        A stabilizing linear gain to use instead of the Riccati design; P then solves (22) for Q.
+
+    Attributes
+    ----------
+    F : ndarray, shape (nx,)
+    P, Q : ndarray, shape (nx, nx)
+    R, eps, theta_ref, nominal_payload, M_star : float
+    A0, B0 : the nominal linear model (B0 shape (nx, 1))
+    closed_loop_poles : eigenvalues of A0 + B0 F
+    """
+
+    def __init__(self, model, theta_ref, Q=None, R=1.0, eps=0.01, nominal_payload=None, F=None):
+        if not isinstance(model, Arm):
+            raise TypeError(f"model must be a flexarm.Arm, got {type(model).__name__}")
+        if not np.isfinite(theta_ref):
+            raise ValueError(f"theta_ref must be finite, got {theta_ref}")
+        if not (np.isfinite(eps) and eps > 0):
+            raise ValueError(f"eps must be a finite number > 0, got {eps}")
+        if np.ndim(R) == 0 and not (np.isfinite(R) and R > 0):
+            raise ValueError(f"R must be a finite number > 0, got {R}")
+        m0 = model.params.m if nominal_payload is None else nominal_payload
+        if isinstance(m0, bool) or not np.isfinite(m0) or m0 < 0:
+            raise ValueError(f"nominal_payload must be a finite number >= 0 kg, got {m0}")
+        self.model = model
+        self.theta_ref = float(theta_ref)
+        self.eps = float(eps)
+        self.nominal_payload = float(m0)
+        self.nominal_model = model if m0 == model.params.m else model.with_params(m=float(m0))
+        self.A0, self.B0 = self.nominal_model.linearize()
+        nx = model.nx
+        A0, B0, self.Q, Rm = _weights(self.A0, self.B0, Q, R)
+        self.R = float(Rm[0, 0])
+        if F is None:
+            Fm, self.P = riccati_design(A0, B0, self.Q, Rm)
+        else:
+            F = np.asarray(F, dtype=float).reshape(1, -1)
+            if F.shape != (1, nx):
+                raise ValueError(f"F must have shape ({nx},), got {np.shape(F)}")
+            Fm, self.P = lyapunov_design(A0, B0, F, self.Q)
+        self.F = Fm.reshape(nx)
+        self.closed_loop_poles = np.linalg.eigvals(A0 + B0 @ Fm)
+        if self.closed_loop_poles.real.max() >= 0:
+            raise ValueError("A0 + B0 F is not asymptotically stable")
+        self.M_star = float(np.linalg.eigvalsh(self.Q).min() / (2.0 * np.linalg.eigvalsh(self.P).max()))
+        ffi, lib = model._ffi, model._lib
+        self._ffi, self._lib = ffi, lib
+        self._Fc = np.ascontiguousarray(self.F)
+        self._Pc = np.ascontiguousarray(self.P)
+        self._ctrl = ffi.new("flexarm_ctrl *")
+        _compile.check("flexarm_ctrl_init", lib.flexarm_ctrl_init(
+            self._ctrl, model._arm, self.nominal_payload, self.theta_ref, self.eps,
+            ffi.from_buffer("double[]", self._Fc), ffi.from_buffer("double[]", self._Pc)))
+        self._finalizer = weakref.finalize(self, lib.flexarm_ctrl_free, self._ctrl)
+
+    def __repr__(self):
+        return (f"NonlinearController(model=Arm(N={self.model.N}, m={self.model.params.m}), "
+                f"theta_ref={self.theta_ref}, R={self.R}, eps={self.eps}, nominal_payload={self.nominal_payload})")
+
+    @property
+    def nx(self):
+        return self.model.nx
+
+    def _step(self, X):
+        K = X.shape[0]
+        tau = np.empty(K)
+        parts = np.empty((K, 2))
+        p = self._ffi.from_buffer
+        _compile.check("ctrl_step", self._lib.flexarm_ctrl_step_batch(
+            self._ctrl, K, p("double[]", X), p("double[]", tau), p("double[]", parts)))
+        return tau, parts
+
+    def torque(self, x_ctrl):
+        """tau [N m] at controller state x_ctrl, shape (nx,)."""
+        x = _as_array("x_ctrl", x_ctrl, self.nx, batch=False)
+        return float(self._step(x[None, :])[0][0])
+
+    def torque_batch(self, X):
+        """tau [N m] for K controller states X, shape (K, nx) -> (K,)."""
+        X = _as_array("X", X, self.nx)
+        return self._step(np.atleast_2d(X))[0]
+
+    def parts(self, x_ctrl):
+        """(F e, p_eps(e)) [N m] at controller state x_ctrl."""
+        x = _as_array("x_ctrl", x_ctrl, self.nx, batch=False)
+        parts = self._step(x[None, :])[1][0]
+        return float(parts[0]), float(parts[1])
+
+    def lyapunov(self, x_ctrl):
+        """V = e^T P e at controller state x_ctrl."""
+        x = _as_array("x_ctrl", x_ctrl, self.nx, batch=False)
+        e = x.copy()
+        e[0] -= self.theta_ref
+        return float(e @ self.P @ e)
