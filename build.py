@@ -46,8 +46,11 @@ const flexarm_model *flexarm_model_get(int N)
 """
 
 
-def make_builder(module_name="flexarm._flexarm", gen_dir=GENERATED, Ns=None, csrc_dir=CSRC):
-    """An FFI builder for the runtime plus the generated kernels of ``Ns`` found in ``gen_dir``."""
+def make_builder(module_name="flexarm._flexarm", gen_dir=GENERATED, Ns=None, csrc_dir=CSRC, relative=False):
+    """An FFI builder for the runtime plus the generated kernels of ``Ns`` found in ``gen_dir``.
+
+    ``relative``: source paths relative to the project root, as setuptools requires for ``pip install``.
+    """
     gen_dir, csrc_dir = Path(gen_dir), Path(csrc_dir)
     Ns = generated_ns(gen_dir) if Ns is None else list(Ns)
     if not Ns:
@@ -56,8 +59,7 @@ def make_builder(module_name="flexarm._flexarm", gen_dir=GENERATED, Ns=None, csr
     ffi.cdef("\n".join((csrc_dir / f).read_text() for f in CDEF_FILES if (csrc_dir / f).exists()))
     sources = [csrc_dir / f for f in RUNTIME_SOURCES if (csrc_dir / f).exists()]
     sources += [gen_dir / f"flexarm_n{N}.c" for N in Ns]
-    # setuptools refuses absolute paths inside the project; out-of-tree builds keep them absolute
-    sources = [os.path.relpath(p, ROOT) if p.resolve().is_relative_to(ROOT) else str(p) for p in sources]
+    sources = [os.path.relpath(p, ROOT) if relative else str(p) for p in sources]
     headers = "".join(f'#include "{h}"\n' for h in ("flexarm.h", "sim.h", "bench.h", "rt.h")
                       if (csrc_dir / h).exists())
     ffi.set_source(module_name, headers + _registry(Ns), sources=sources,
@@ -66,7 +68,7 @@ def make_builder(module_name="flexarm._flexarm", gen_dir=GENERATED, Ns=None, csr
     return ffi
 
 
-ffibuilder = make_builder()
+ffibuilder = make_builder(relative=True)
 
 if __name__ == "__main__":
     ffibuilder.compile(verbose=True)

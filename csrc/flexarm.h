@@ -48,13 +48,17 @@ typedef struct flexarm_params {
     double damping; /* s, Kelvin-Voigt coefficient beta: structural force beta K ud */
 } flexarm_params;
 
-/* ---- cache: computed once per parameter set (depends on L, rho, Ih and N only; not on m) ------- */
+/* ---- cache: computed once per parameter set (M_bar_0 data depend on L, rho, Ih, N; dd also on m) -- */
 typedef struct flexarm_cache {
     int n;              /* number of generalized coordinates, 2N+1 */
     double m11_0;       /* kg m^2, (1,1) entry of M_bar_0: Ih + rho L^3/3 */
     double *g;          /* n-1, kg m: first row of M_bar_0 without its (1,1) entry */
-    double *band;       /* (n-1) x (FLEXARM_BAND+1), banded Cholesky factor of the flexible block M_qq of
-                           M_bar_0: band[i*(FLEXARM_BAND+1) + k] = Lchol[i][i-k], k = 0 the diagonal */
+    double *blk;        /* N x 12: per node j the 2x2 blocks (row-major) G_j, S_j^-1, H_j of the block LDU
+                           factorization of the flexible block M_qq of M_bar_0 (G_0 and H_{N-1} unused):
+                           S_0 = A_0, G_j = B_j S_{j-1}^-1, S_j = A_j - G_j B_j^T, H_j = S_j^-1 B_{j+1}^T,
+                           A_j, B_j the diagonal and sub-diagonal node blocks */
+    double *kb;         /* N x 12, N/m..: K_qq by node rows, blocks (j, j-1), (j, j), (j, j+1), 2x2 row-major */
+    double *db;         /* N x 12, kg..: D (= M_qq + m e_tip e_tip^T) by node rows, as kb */
     double *gw;         /* n-1, m: M_qq^-1 g */
     double schur_inv;   /* 1/(kg m^2): 1 / (m11_0 - g^T M_qq^-1 g) */
     double *w1;         /* n: M_bar_0^-1 e1 */

@@ -13,7 +13,7 @@
 
 typedef struct flexarm_params { double L; double EI; double rho; double Ih; double m; double damping; } flexarm_params;
 typedef struct flexarm_cache {
-    int n; double m11_0; double *g; double *band; double *gw; double schur_inv;
+    int n; double m11_0; double *g; double *blk; double *kb; double *db; double *gw; double schur_inv;
     double *w1; double *w2; double g11; double g12; double g22; double *ainv;
 } flexarm_cache;
 struct flexarm_model;
@@ -67,3 +67,4 @@ int flexarm_sim_observe(const flexarm_sim *s, const double *x_plant, double *x_c
 int flexarm_sim_advance(flexarm_sim *s, double tau);
 int flexarm_sim_sample(flexarm_sim *s);
 int flexarm_sim_run(flexarm_sim *s, int64_t n_samples, int64_t record_every, int64_t capacity, double *T, double *X, double *TAU, double *PARTS, int64_t *n_recorded);
+int flexarm_sim_rt_step(void *sim);

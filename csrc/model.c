@@ -1,13 +1,11 @@
 /* model.c: per-parameter-set cache (arrow factorization of M_bar_0, update columns, dense inverse),
  * generic wrappers over the per-N descriptor, and the fixed-step RK4 integrator. */
 #include "flexarm.h"
+#include "kernels.h"
 
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
-
-#define BW FLEXARM_BAND
-#define BWS (FLEXARM_BAND + 1)
 
 static int params_valid(const flexarm_params *p)
 {
@@ -16,72 +14,103 @@ static int params_valid(const flexarm_params *p)
            isfinite(p->damping) && p->damping >= 0.0;
 }
 
-/* Banded Cholesky of the flexible block of M (rows/cols 1..n-1 of the n x n row-major Mfull). */
-static int band_cholesky(int n, const double *Mfull, double *band)
+/* 2x2 helpers, row-major */
+static void mat2_mul(const double *a, const double *b, double *out)
 {
-    const int nq = n - 1;
-    for (int i = 0; i < nq; ++i) {
-        for (int k = BW; k >= 0; --k) {
-            const int j = i - k; /* column */
-            if (j < 0) {
-                band[i * BWS + k] = 0.0;
-                continue;
-            }
-            double acc = Mfull[(i + 1) * n + (j + 1)];
-            for (int l = (i - BW > 0 ? i - BW : 0); l < j; ++l) acc -= band[i * BWS + (i - l)] * band[j * BWS + (j - l)];
-            if (k == 0) {
-                if (!(acc > 0.0)) return FLEXARM_ERR_NOT_PD;
-                band[i * BWS] = sqrt(acc);
-            } else {
-                band[i * BWS + k] = acc / band[j * BWS];
-            }
+    const double r0 = a[0] * b[0] + a[1] * b[2], r1 = a[0] * b[1] + a[1] * b[3];
+    const double r2 = a[2] * b[0] + a[3] * b[2], r3 = a[2] * b[1] + a[3] * b[3];
+    out[0] = r0, out[1] = r1, out[2] = r2, out[3] = r3;
+}
+
+static int mat2_inv(const double *a, double *out)
+{
+    const double det = a[0] * a[3] - a[1] * a[2];
+    if (!(a[0] > 0.0 && det > 0.0)) return FLEXARM_ERR_NOT_PD; /* S_j must be positive definite */
+    out[0] = a[3] / det, out[1] = -a[1] / det, out[2] = -a[2] / det, out[3] = a[0] / det;
+    return FLEXARM_OK;
+}
+
+/* node block (r, c) of the flexible block of the n x n matrix M: rows 1+2r.., cols 1+2c.. */
+static void node_block(const double *M, int n, int r, int c, double *out)
+{
+    for (int i = 0; i < 2; ++i)
+        for (int j = 0; j < 2; ++j) out[2 * i + j] = M[(1 + 2 * r + i) * n + (1 + 2 * c + j)];
+}
+
+/* block LDU factors of M_qq (see flexarm.h, cache.blk) */
+static int block_factor(const double *M, int n, double *blk)
+{
+    const int N = (n - 1) / 2;
+    double A[4], B[4], Bt[4], S[4], GBt[4];
+    for (int j = 0; j < N; ++j) {
+        double *G = blk + 12 * j, *Sinv = G + 4;
+        node_block(M, n, j, j, A);
+        if (j == 0) {
+            for (int k = 0; k < 4; ++k) S[k] = A[k], G[k] = 0.0;
+        } else {
+            node_block(M, n, j, j - 1, B);
+            mat2_mul(B, blk + 12 * (j - 1) + 4, G); /* G_j = B_j S_{j-1}^-1 */
+            Bt[0] = B[0], Bt[1] = B[2], Bt[2] = B[1], Bt[3] = B[3];
+            mat2_mul(G, Bt, GBt);
+            for (int k = 0; k < 4; ++k) S[k] = A[k] - GBt[k];
         }
+        const int status = mat2_inv(S, Sinv);
+        if (status != FLEXARM_OK) return status;
+    }
+    for (int j = 0; j < N; ++j) {
+        double *H = blk + 12 * j + 8;
+        if (j == N - 1) {
+            for (int k = 0; k < 4; ++k) H[k] = 0.0;
+            continue;
+        }
+        node_block(M, n, j, j + 1, Bt); /* B_{j+1}^T = block (j, j+1) */
+        mat2_mul(blk + 12 * j + 4, Bt, H);
     }
     return FLEXARM_OK;
 }
 
-/* Solve M_qq z = v with the banded factor while the diagonal holds Lchol_ii (not yet inverted). */
-static void band_solve(int nq, const double *band, const double *v, double *z)
+/* node rows of the flexible block of the n x n matrix M: out[12 j ..] = blocks (j, j-1), (j, j), (j, j+1),
+ * each 2x2 row-major, zero where the neighbour does not exist */
+static void node_rows(const double *M, int n, double *out)
 {
-    for (int i = 0; i < nq; ++i) {
-        double acc = v[i];
-        for (int k = 1; k <= BW && i - k >= 0; ++k) acc -= band[i * BWS + k] * z[i - k];
-        z[i] = acc / band[i * BWS];
-    }
-    for (int i = nq - 1; i >= 0; --i) {
-        double acc = z[i];
-        for (int k = 1; k <= BW && i + k < nq; ++k) acc -= band[(i + k) * BWS + k] * z[i + k];
-        z[i] = acc / band[i * BWS];
+    const int N = (n - 1) / 2;
+    for (int j = 0; j < N; ++j) {
+        double *r = out + 12 * j;
+        for (int b = 0; b < 3; ++b) {
+            const int c = j + b - 1;
+            if (c < 0 || c >= N) {
+                for (int k = 0; k < 4; ++k) r[4 * b + k] = 0.0;
+            } else {
+                node_block(M, n, j, c, r + 4 * b);
+            }
+        }
     }
 }
 
-/* x = M_bar_0^-1 v by the arrow structure (init-time helper; the per-step path is generated). */
-static void arrow_solve(const flexarm_cache *c, const double *v, double *x, double *scratch)
+/* generic (runtime N) versions of the kernels, for init */
+static void block_solve(const flexarm_cache *c, int N, const double *v, double *z)
 {
-    const int nq = c->n - 1;
-    band_solve(nq, c->band, v + 1, scratch);
-    double gz = 0.0;
-    for (int i = 0; i < nq; ++i) gz += c->g[i] * scratch[i];
-    x[0] = c->schur_inv * (v[0] - gz);
-    for (int i = 0; i < nq; ++i) x[i + 1] = scratch[i] - c->gw[i] * x[0];
+    flexarm_k_block_solve(c, N, v, z);
 }
 
 static int build_cache(flexarm_arm *arm)
 {
     const flexarm_model *md = arm->model;
     flexarm_cache *c = &arm->cache;
-    const int n = md->n, nq = n - 1;
-    double *M = (double *)malloc(sizeof(double) * (size_t)(n * n + 3 * n));
+    const int n = md->n, nq = n - 1, N = md->N;
+    double *M = (double *)malloc(sizeof(double) * (size_t)(n * n + 2 * n));
     if (!M) return FLEXARM_ERR_NOMEM;
-    double *e = M + n * n, *scratch = e + n, *col = scratch + n;
+    double *e = M + n * n, *col = e + n;
     flexarm_params p0 = arm->params;
     p0.m = 0.0;
     md->mass_matrix_bar0(&p0, M);
     c->m11_0 = M[0];
     for (int i = 0; i < nq; ++i) c->g[i] = M[i + 1];
-    int status = band_cholesky(n, M, c->band);
+    int status = block_factor(M, n, c->blk);
     if (status != FLEXARM_OK) goto done;
-    band_solve(nq, c->band, c->g, c->gw);
+    node_rows(M, n, c->db);
+    c->db[12 * (N - 1) + 4] += arm->params.m; /* D = M_qq + m e_tip e_tip^T: (0,0) of the tip's diagonal block */
+    block_solve(c, N, c->g, c->gw);
     double ggw = 0.0;
     for (int i = 0; i < nq; ++i) ggw += c->g[i] * c->gw[i];
     const double schur = c->m11_0 - ggw;
@@ -90,11 +119,10 @@ static int build_cache(flexarm_arm *arm)
         goto done;
     }
     c->schur_inv = 1.0 / schur;
-    /* dense inverse, column by column */
-    for (int j = 0; j < n; ++j) {
+    for (int j = 0; j < n; ++j) { /* dense inverse, column by column */
         memset(e, 0, sizeof(double) * (size_t)n);
         e[j] = 1.0;
-        arrow_solve(c, e, col, scratch);
+        flexarm_k_arrow_solve(c, N, e, col);
         for (int i = 0; i < n; ++i) c->ainv[i * n + j] = col[i];
     }
     const int tip = n - 2;
@@ -105,8 +133,8 @@ static int build_cache(flexarm_arm *arm)
     c->g11 = c->w1[0];
     c->g12 = c->w2[0];
     c->g22 = arm->params.L * c->w2[0] + c->w2[tip];
-    /* the generated per-step solves multiply by the reciprocal of the diagonal */
-    for (int i = 0; i < nq; ++i) c->band[i * BWS] = 1.0 / c->band[i * BWS];
+    md->stiffness_matrix(&arm->params, M);
+    node_rows(M, n, c->kb);
 done:
     free(M);
     return status;
@@ -119,7 +147,7 @@ int flexarm_arm_init(flexarm_arm *arm, const flexarm_model *model, const flexarm
     if (!params_valid(p)) return FLEXARM_ERR_ARG;
     if (minv_method != FLEXARM_MINV_BANDED && minv_method != FLEXARM_MINV_DENSE) return FLEXARM_ERR_ARG;
     const int n = model->n, nq = n - 1, nx = model->nx;
-    const size_t count = (size_t)(nq + nq * BWS + nq + 2 * n + n * n + 6 * nx);
+    const size_t count = (size_t)(nq + 36 * model->N + nq + 2 * n + n * n + 6 * nx);
     double *block = (double *)calloc(count, sizeof(double));
     if (!block) return FLEXARM_ERR_NOMEM;
     arm->model = model;
@@ -129,8 +157,10 @@ int flexarm_arm_init(flexarm_arm *arm, const flexarm_model *model, const flexarm
     flexarm_cache *c = &arm->cache;
     c->n = n;
     c->g = block;
-    c->band = c->g + nq;
-    c->gw = c->band + nq * BWS;
+    c->blk = c->g + nq;
+    c->kb = c->blk + 12 * model->N;
+    c->db = c->kb + 12 * model->N;
+    c->gw = c->db + 12 * model->N;
     c->w1 = c->gw + nq;
     c->w2 = c->w1 + n;
     c->ainv = c->w2 + n;

@@ -168,3 +168,9 @@ int flexarm_sim_run(flexarm_sim *s, int64_t n_samples, int64_t record_every, int
     if (n_recorded) *n_recorded = rec;
     return status;
 }
+
+int flexarm_sim_rt_step(void *sim)
+{
+    if (!sim) return FLEXARM_ERR_ARG;
+    return flexarm_sim_sample((flexarm_sim *)sim);
+}

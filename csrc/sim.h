@@ -42,6 +42,9 @@ int flexarm_sim_sample(flexarm_sim *s);
 int flexarm_sim_run(flexarm_sim *s, int64_t n_samples, int64_t record_every, int64_t capacity, double *T,
                     double *X, double *TAU, double *PARTS, int64_t *n_recorded);
 
+/* flexarm_sim_sample with a void * context: the step of the real-time loop (csrc/rt.h). */
+int flexarm_sim_rt_step(void *sim);
+
 #ifdef __cplusplus
 }
 #endif

@@ -83,92 +83,34 @@ class _Emitter:
             f"void {self.pre}forcing({cp}, const double *u, const double *ud, double tau, double *f)",
             [(f"f[{k}]", b[k] - cud[k] - ku[k]) for k in range(n)], P + u + ud + [tau]))
         out.append(self._sym_function(
-            f"void {self.pre}forcing_linear({cp}, const double *u, const double *ud, double tau, double *f)",
-            [(f"f[{k}]", b[k] - ku[k]) for k in range(n)], P + u + ud + [tau]))
-        out.append(self._sym_function(
             f"double {self.pre}rank_one_coeff({cp}, const double *u)",
             [("const double s", M.rank_one_coeff)], P + u, body_after="    return s;\n"))
         return out
 
-    # -- rank-two inverse update (Appendix A) -------------------------------------------------------------
+    # -- rank-two inverse update (Appendix A), dynamics and the controller step ------------------------------
     def minv_functions(self):
-        n, pre, PRE = self.n, self.pre, self.PRE
-        nq = n - 1
-        bw = 3
-        w = bw + 1
-        tip = self.model.tip_index
-        upd = f"""/* Coefficients of M^-1 v = x - alpha w1 - beta w2, where x = M_bar_0^-1 v and
- * M = M_bar_0 + s e1 e1^T + m d2 d2^T (Appendix A, signed rank-one form of its first update). */
-static int {pre}update(const flexarm_arm *arm, double s, double m, double x0, double xtip,
-                       double *alpha, double *beta)
-{{
-    const flexarm_cache *c = &arm->cache;
-    const double den1 = 1.0 + s * c->g11;
-    if (!(den1 > 0.0)) return isfinite(s) ? FLEXARM_ERR_NOT_PD : FLEXARM_ERR_NONFINITE;
-    const double a = s * x0 / den1;
-    const double c1 = s * c->g12 / den1;
-    const double den2 = 1.0 + m * (c->g22 - c1 * c->g12);
-    if (!(den2 > 0.0)) return isfinite(m) ? FLEXARM_ERR_NOT_PD : FLEXARM_ERR_NONFINITE;
-    const double r = arm->params.L * (x0 - a * c->w1[0]) + (xtip - a * c->w1[{tip}]);
-    const double b = m * r / den2;
-    *alpha = a - b * c1;
-    *beta = b;
-    return FLEXARM_OK;
-}}
-"""
-        lines = [f"""/* M(s, m)^-1 v in O(N): banded Cholesky of M_qq, Schur complement for theta, rank-two update. */
+        pre, N = self.pre, self.N
+        return [f"""/* M(s, m)^-1 v in O(N): block LDU of M_qq, Schur complement for theta, rank-two update (Appendix A). */
 int {pre}minv_apply(const flexarm_arm *arm, double s, double m, const double *v, double *out)
 {{
-    const flexarm_cache *c = &arm->cache;
-    const double *B = c->band;
-    double z[{nq}];
-    /* forward substitution: Lchol y = v[1:] (diagonal slots hold 1/Lchol_ii) */"""]
-        for i in range(nq):
-            terms = "".join(f" - B[{i * w + k}] * z[{i - k}]" for k in range(1, bw + 1) if i - k >= 0)
-            lines.append(f"    z[{i}] = (v[{i + 1}]{terms}) * B[{i * w}];")
-        lines.append("    /* back substitution: Lchol^T z = y */")
-        for i in reversed(range(nq)):
-            terms = "".join(f" - B[{(i + k) * w + k}] * z[{i + k}]" for k in range(1, bw + 1) if i + k < nq)
-            lines.append(f"    z[{i}] = (z[{i}]{terms}) * B[{i * w}];")
-        gz = " + ".join(f"c->g[{i}] * z[{i}]" for i in range(nq))
-        lines.append(f"    const double x0 = c->schur_inv * (v[0] - ({gz}));")
-        lines.append(f"    const double xtip = z[{tip - 1}] - c->gw[{tip - 1}] * x0;")
-        lines.append("    double alpha, beta;")
-        lines.append(f"    const int status = {pre}update(arm, s, m, x0, xtip, &alpha, &beta);")
-        lines.append("    if (status != FLEXARM_OK) return status;")
-        lines.append("    out[0] = x0 - alpha * c->w1[0] - beta * c->w2[0];")
-        lines.append(f"    for (int i = 0; i < {nq}; ++i)")
-        lines.append("        out[i + 1] = z[i] - c->gw[i] * x0 - alpha * c->w1[i + 1] - beta * c->w2[i + 1];")
-        lines.append("    return FLEXARM_OK;\n}\n")
-        dense = f"""/* M(s, m)^-1 v by the paper's path: precomputed dense M_bar_0^-1, O(N^2), then the same update. */
+    return flexarm_k_minv(arm, {N}, 0, s, m, v, out);
+}}
+
+/* M(s, m)^-1 v by the paper's path: precomputed dense M_bar_0^-1 (O(N^2)), then the same update. */
 int {pre}minv_apply_dense(const flexarm_arm *arm, double s, double m, const double *v, double *out)
 {{
-    const flexarm_cache *c = &arm->cache;
-    double x[{PRE}NQ];
-    for (int i = 0; i < {PRE}NQ; ++i) {{
-        double acc = 0.0;
-        for (int j = 0; j < {PRE}NQ; ++j) acc += c->ainv[i * {PRE}NQ + j] * v[j];
-        x[i] = acc;
-    }}
-    double alpha, beta;
-    const int status = {pre}update(arm, s, m, x[0], x[{tip}], &alpha, &beta);
-    if (status != FLEXARM_OK) return status;
-    for (int i = 0; i < {PRE}NQ; ++i) out[i] = x[i] - alpha * c->w1[i] - beta * c->w2[i];
-    return FLEXARM_OK;
+    return flexarm_k_minv(arm, {N}, 1, s, m, v, out);
 }}
-"""
-        return [upd, "\n".join(lines), dense]
+"""]
 
     def dynamics_functions(self):
-        pre, PRE = self.pre, self.PRE
-        return [f"""/* udd = M(u)^-1 (b tau - C(u, ud) ud - K u - beta K ud). */
+        pre, PRE, N = self.pre, self.PRE, self.N
+        return [f"""/* udd = M(u)^-1 (b tau - C(u, ud) ud - K u - beta K ud), all O(N) on the banded path. */
 int {pre}accel(const flexarm_arm *arm, const double *u, const double *ud, double tau, double *udd)
 {{
     double f[{PRE}NQ];
-    {pre}forcing(&arm->params, u, ud, tau, f);
-    const double s = {pre}rank_one_coeff(&arm->params, u);
-    if (arm->minv_method == FLEXARM_MINV_DENSE) return {pre}minv_apply_dense(arm, s, arm->params.m, f, udd);
-    return {pre}minv_apply(arm, s, arm->params.m, f, udd);
+    const double s = flexarm_k_forces(arm, {N}, u, ud, tau, f, NULL);
+    return flexarm_k_minv(arm, {N}, arm->minv_method == FLEXARM_MINV_DENSE, s, arm->params.m, f, udd);
 }}
 
 /* xdot = [ud, udd] for x = [u, ud]. */
@@ -180,18 +122,17 @@ int {pre}state_derivative(const flexarm_arm *arm, const double *x, double tau, d
 """]
 
     def controller_function(self):
-        pre, PRE, n = self.pre, self.PRE, self.n
-        nx = 2 * n
+        pre, PRE, N = self.pre, self.PRE, self.N
         return f"""/* The nonlinear feedback law (24)/(26), matrix-free:
  *   e = x - X_ref, tau = F e + p_eps(e),
  *   (Delta A + Delta B F) e = [0; h], h = M^-1 (b F e - C qd - K q - beta K qd) - M0^-1 (b F e - K q - beta K qd),
  *   B^T P e = (M^-1 e1) . (P e)_lower, e^T P (Delta A + Delta B F) e = (P e)_lower . h.
  * M is the controller's model with the payload it believes (arm->params.m); M0 that model at rest under
- * c->m_nominal. Only the lower half of P e is needed: n x nx multiplications dominate the cost. */
+ * c->m_nominal. Only the lower half of P e is needed: its n x nx multiplications dominate the cost. */
 int {pre}ctrl_step(const flexarm_ctrl *c, const double *x, double *tau, double *parts)
 {{
     const flexarm_arm *arm = c->arm;
-    const flexarm_params *p = &arm->params;
+    const flexarm_cache *k = &arm->cache;
     const double *P = c->P;
     const double *F = c->F;
     double e[{PRE}NX];
@@ -206,26 +147,20 @@ int {pre}ctrl_step(const flexarm_ctrl *c, const double *x, double *tau, double *
         for (int j = 0; j < {PRE}NX; ++j) acc += row[j] * e[j];
         pe[i] = acc;
     }}
-    double f0[{PRE}NQ], f1[{PRE}NQ], cud[{PRE}NQ], h0[{PRE}NQ], h1[{PRE}NQ], mb[{PRE}NQ];
-    {pre}forcing_linear(p, x, x + {PRE}NQ, fe, f0);
-    {pre}coriolis_vector(p, x, x + {PRE}NQ, cud);
-    for (int i = 0; i < {PRE}NQ; ++i) f1[i] = f0[i] - cud[i];
-    const double s = {pre}rank_one_coeff(p, x);
-    int status = {pre}minv_apply(arm, s, p->m, f1, h1);
+    double f0[{PRE}NQ], f1[{PRE}NQ], h0[{PRE}NQ], h1[{PRE}NQ];
+    const double s = flexarm_k_forces(arm, {N}, x, x + {PRE}NQ, fe, f1, f0);
+    int status = flexarm_k_minv(arm, {N}, 0, s, arm->params.m, f1, h1);
     if (status != FLEXARM_OK) return status;
-    status = {pre}minv_apply(arm, 0.0, c->m_nominal, f0, h0);
+    status = flexarm_k_minv(arm, {N}, 0, 0.0, c->m_nominal, f0, h0);
     if (status != FLEXARM_OK) return status;
-    /* M^-1 e1 = w1 - alpha w1 - beta w2, with M_bar_0^-1 e1 = w1 from the cache */
-    {{
-        const flexarm_cache *k = &arm->cache;
-        double alpha, beta;
-        status = {pre}update(arm, s, p->m, k->w1[0], k->w1[{n - 2}], &alpha, &beta);
-        if (status != FLEXARM_OK) return status;
-        for (int i = 0; i < {PRE}NQ; ++i) mb[i] = (1.0 - alpha) * k->w1[i] - beta * k->w2[i];
-    }}
+    /* M^-1 e1 = (1 - alpha) w1 - beta w2, since M_bar_0^-1 e1 = w1 */
+    double alpha, beta;
+    status = flexarm_k_update(k, arm->params.L, {PRE}U_TIP, s, arm->params.m, k->w1[0], k->w1[{PRE}U_TIP],
+                              &alpha, &beta);
+    if (status != FLEXARM_OK) return status;
     double w = 0.0, num = 0.0;
     for (int i = 0; i < {PRE}NQ; ++i) {{
-        w += mb[i] * pe[i];
+        w += ((1.0 - alpha) * k->w1[i] - beta * k->w2[i]) * pe[i];
         num += pe[i] * (h1[i] - h0[i]);
     }}
     const double nb = w * w;
@@ -260,7 +195,6 @@ void {pre}coriolis_matrix({cp}, const double *u, const double *ud, double *C);
 void {pre}coriolis_vector({cp}, const double *u, const double *ud, double *Cud);
 void {pre}energy({cp}, const double *u, const double *ud, double *TV);
 void {pre}forcing({cp}, const double *u, const double *ud, double tau, double *f);
-void {pre}forcing_linear({cp}, const double *u, const double *ud, double tau, double *f);
 double {pre}rank_one_coeff({cp}, const double *u);
 int {pre}minv_apply(const flexarm_arm *arm, double s, double m, const double *v, double *out);
 int {pre}minv_apply_dense(const flexarm_arm *arm, double s, double m, const double *v, double *out);
@@ -289,7 +223,8 @@ enum {{
 }};
 
 /* Symbolic kernels (CSE'd): M(u), M_bar_0, K, C(u, ud) (Christoffel, row k column j), C ud, [T, V] in J,
- * f = b tau - C ud - K u - beta K ud, f_lin = b tau - K u - beta K ud, s = q^T D q (m11 = m11_0 + m L^2 + s).
+ * f = b tau - C ud - K u - beta K ud, s = q^T D q (m11 = m11_0 + m L^2 + s). The per-step path (minv_apply,
+ * accel, ctrl_step) uses the O(N) node-block kernels of csrc/kernels.h on data cached per parameter set.
  * Rank-two inverse: M^-1 v for M = M_bar_0 + s e1 e1^T + m d2 d2^T, O(N) banded or the paper's dense path. */
 """ + protos + f"""
 #ifdef __cplusplus
@@ -300,7 +235,7 @@ enum {{
 
     def source(self):
         pre = self.pre
-        parts = [self.stamp(), f'#include "flexarm_n{self.N}.h"\n#include <math.h>\n']
+        parts = [self.stamp(), f'#include "flexarm_n{self.N}.h"\n#include "kernels.h"\n\n#include <math.h>\n']
         parts += self.symbolic_functions()
         parts += self.minv_functions()
         parts += self.dynamics_functions()

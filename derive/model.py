@@ -33,7 +33,10 @@ def element_matrices():
     """Integrate the element energies once, symbolically in l (the element length)."""
     psi = sp.Matrix(hermite_shape_functions())
     psi2 = psi.diff(x, 2)
-    integ = lambda e: sp.integrate(sp.expand(e), (x, 0, l))  # noqa: E731
+    def integ(e):  # polynomial in x: integrate term by term
+        antiderivative = sp.Poly(sp.expand(e), x).integrate()
+        return sp.expand(antiderivative.as_expr().subs(x, l))
+
     mass = (psi * psi.T).applyfunc(integ) * rho
     stiffness = (psi2 * psi2.T).applyfunc(integ) * EI
     first = (x * psi).applyfunc(integ) * rho

@@ -19,9 +19,6 @@ def hermite_shape_functions():
     assert sp.diff(general, x, 4) == 0
     slope = sp.diff(general, x)
     conditions = [general.subs(x, 0), slope.subs(x, 0), general.subs(x, l), slope.subs(x, l)]
-    psis = []
-    for j in range(4):
-        targets = [1 if k == j else 0 for k in range(4)]
-        sol = sp.solve([cond - t for cond, t in zip(conditions, targets)], c, dict=True)[0]
-        psis.append(sp.expand(general.subs(sol)))
-    return psis
+    A, _ = sp.linear_eq_to_matrix(conditions, c)  # conditions are linear in the coefficients
+    coeffs = A.inv()  # column j: the coefficients of psi_j (unit value of condition j, zero for the others)
+    return [sp.expand(sum(coeffs[k, j] * term for k, term in enumerate((x**3, x**2, x, 1)))) for j in range(4)]
