@@ -1,0 +1,125 @@
+"""The fixed-step real-time loop on a simulated arm: flexarm.rt.run and the `flexarm rt` command."""
+
+import dataclasses
+import json
+import math
+import sys
+import weakref
+
+import numpy as np
+
+from . import _compile
+from .control import NonlinearController
+from .model import Arm
+from .params import ArmParams
+from .rt_report import format_report, histogram_png, run_loop, to_json_dict
+from .sim import state_map
+
+
+def run(rate_hz=1000.0, duration_s=2.0, plant_N=6, ctrl_N=2, payload=0.1, nominal_payload=None,
+        theta_ref=math.pi / 2, max_dt=1e-4, try_mlockall=True, try_fifo=True, fifo_priority=80):
+    """Run the periodic control loop in C against a simulated plant and return its statistics.
+
+    Each period: read the plant state, compute the controller step, apply the torque and advance the plant
+    by one period (RK4 substeps of at most ``max_dt``), then sleep to the next absolute deadline.
+
+    Parameters
+    ----------
+    rate_hz : float
+        Loop rate [Hz], > 0.
+    duration_s : float
+        Wall time to run [s], > 0 (number of periods = round(duration * rate)).
+    plant_N, ctrl_N : int
+        Elements of the simulated plant and of the controller's model.
+    payload : float
+        Actual tip payload of the plant [kg].
+    nominal_payload : float or None
+        Payload the controller believes [kg]; default the actual one (known payload).
+    theta_ref : float
+        Reference hub angle [rad].
+    max_dt : float
+        Largest RK4 step of the plant [s].
+
+    Returns
+    -------
+    flexarm.rt_report.RtStats
+        With final_tip_error_m and final_theta_error_rad of the simulated arm at the end.
+    """
+    if not (np.isfinite(rate_hz) and rate_hz > 0):
+        raise ValueError(f"rate_hz must be a finite number > 0, got {rate_hz!r}")
+    if not (np.isfinite(duration_s) and duration_s > 0):
+        raise ValueError(f"duration_s must be a finite number > 0 s, got {duration_s!r}")
+    if not (np.isfinite(max_dt) and max_dt > 0):
+        raise ValueError(f"max_dt must be a finite number > 0 s, got {max_dt!r}")
+    n_periods = int(round(duration_s * rate_hz))
+    if n_periods < 1:
+        raise ValueError(f"duration_s * rate_hz must give at least one period, got {duration_s * rate_hz:g}")
+    period = 1.0 / rate_hz
+    substeps = max(1, int(math.ceil(period / max_dt - 1e-9)))
+    dt = period / substeps
+    m0 = payload if nominal_payload is None else nominal_payload
+    plant = Arm(plant_N, ArmParams.paper(m=payload))
+    model = Arm(ctrl_N, ArmParams.paper(m=m0))
+    ctrl = NonlinearController(model, theta_ref, nominal_payload=m0)
+    ffi, lib = plant._ffi, plant._lib
+    if model._ffi is not ffi:
+        ctrl_ptr = ffi.cast("flexarm_ctrl *", model._ffi.cast("uintptr_t", ctrl._ctrl))
+    else:
+        ctrl_ptr = ctrl._ctrl
+    T = np.ascontiguousarray(state_map(plant, model))
+    x0 = np.zeros(plant.nx)
+    sim = ffi.new("flexarm_sim *")
+    _compile.check("flexarm_sim_init", lib.flexarm_sim_init(
+        sim, plant._arm, ctrl_ptr, ffi.from_buffer("double[]", T), dt, substeps, 0.0,
+        ffi.from_buffer("double[]", x0)))
+    fin = weakref.finalize(sim, lib.flexarm_sim_free, sim)
+    try:
+        stats = run_loop(ffi, lib, "flexarm_sim_rt_step", ffi.cast("void *", sim), n_periods=n_periods,
+                         rate_hz=rate_hz, try_mlockall=try_mlockall, try_fifo=try_fifo,
+                         fifo_priority=fifo_priority)
+        x = np.frombuffer(ffi.buffer(sim.x, plant.nx * 8), dtype=float).copy()
+        t_sim = float(sim.t)
+    finally:
+        fin()
+    tip_err = plant.tip_position(x[:plant.n]) - plant.params.L * theta_ref
+    extra = dict(plant_N=plant_N, ctrl_N=ctrl_N, payload_kg=payload, nominal_payload_kg=m0,
+                 theta_ref_rad=theta_ref, rk4_substeps=substeps, rk4_dt_s=dt, simulated_time_s=t_sim)
+    return dataclasses.replace(stats, final_tip_error_m=float(tip_err),
+                               final_theta_error_rad=float(x[0] - theta_ref), extra=extra)
+
+
+def add_arguments(p):
+    """Arguments of `flexarm rt`."""
+    p.add_argument("--rate", type=float, default=1000.0, help="loop rate [Hz] (default 1000)")
+    p.add_argument("--duration", type=float, default=5.0, help="duration [s] (default 5)")
+    p.add_argument("--plant-N", type=int, default=6, help="elements of the simulated plant (default 6)")
+    p.add_argument("--ctrl-N", type=int, default=2, help="elements of the controller's model (default 2)")
+    p.add_argument("--payload", type=float, default=0.1, help="actual tip payload [kg] (default 0.1)")
+    p.add_argument("--nominal-payload", type=float, default=None,
+                   help="payload the controller believes [kg] (default: the actual one)")
+    p.add_argument("--no-mlock", action="store_true", help="do not try mlockall")
+    p.add_argument("--no-fifo", action="store_true", help="do not try SCHED_FIFO")
+    p.add_argument("--json", metavar="FILE", help="write the statistics as JSON")
+    p.add_argument("--hist-png", metavar="FILE", help="write the latency histogram as PNG")
+
+
+def main_from_args(args):
+    """`flexarm rt`: run, print the report, write JSON/PNG on request. Exit 0, or 1 when the loop failed."""
+    stats = run(rate_hz=args.rate, duration_s=args.duration, plant_N=args.plant_N, ctrl_N=args.ctrl_N,
+                payload=args.payload, nominal_payload=args.nominal_payload, try_mlockall=not args.no_mlock,
+                try_fifo=not args.no_fifo)
+    print(format_report(stats))
+    print(f"closed loop: plant N={args.plant_N}, controller N={args.ctrl_N}, "
+          f"simulated {stats.extra['simulated_time_s']:.3f} s; tip position error at the end "
+          f"{stats.final_tip_error_m:+.3e} m")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(to_json_dict(stats), fh, indent=2)
+            fh.write("\n")
+    if args.hist_png:
+        histogram_png(stats, args.hist_png)
+    if stats.status not in (0, -7):
+        print(f"flexarm rt: the loop failed: {_compile.STATUS.get(stats.status, 'status')} "
+              f"(status {stats.status})", file=sys.stderr)
+        return 1
+    return 0
