@@ -3,9 +3,7 @@
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.optimize
 
-from .model import Arm
 from .sim import state_map
 
 
@@ -77,3 +75,28 @@ def step_metrics(t, y, ref, band=0.02):
         ts = float(t[outside[-1] + 1])
     over = max(0.0, float(np.max(np.sign(ref) * err)) / scale * 100.0) if ref != 0 else float("nan")
     return StepMetrics(ts, over, float(np.max(np.abs(y))), float(err[-1]))
+
+
+def sampled_closed_loop_eigenvalues(plant, controller, control_period):
+    """Eigenvalues z of the sampled loop: the plant linearized at rest under a zero-order hold of period h.
+
+    x_{k+1} = (Phi + Gamma F T_x) x_k with Phi = exp(A0 h), Gamma = Int_0^h exp(A0 s) ds B0; stable when all
+    |z| < 1. Sorted by decreasing modulus.
+    """
+    import scipy.linalg
+
+    if not (np.isfinite(control_period) and control_period > 0):
+        raise ValueError(f"control_period must be a finite number > 0 s, got {control_period}")
+    A0, B0 = plant.linearize()
+    n = A0.shape[0]
+    aug = np.zeros((n + 1, n + 1))
+    aug[:n, :n] = A0 * control_period
+    aug[:n, n:] = B0 * control_period
+    E = scipy.linalg.expm(aug)
+    Tmap = state_map(plant, controller.model)
+    nc, npl = Tmap.shape
+    Tx = np.zeros((2 * nc, 2 * npl))
+    Tx[:nc, :npl] = Tmap
+    Tx[nc:, npl:] = Tmap
+    z = np.linalg.eigvals(E[:n, :n] + E[:n, n:] @ controller.F.reshape(1, -1) @ Tx)
+    return z[np.argsort(-np.abs(z))]
