@@ -9,12 +9,22 @@ from . import _compile
 from .params import ArmParams
 
 _MINV = {"banded": 0, "dense": 1}
+MAX_N = 2000  # the C sizes are ints; beyond this the symbolic derivation alone would take hours
+
+
+def _real_array(name, value):
+    """float64 C-contiguous copy of a real numeric array; TypeError naming ``name`` otherwise."""
+    a = np.asarray(value)
+    if a.dtype == object or a.dtype.kind not in "biuf":
+        raise TypeError(f"{name} must be an array of real numbers, got dtype {a.dtype}")
+    a = np.asarray(a, dtype=float)
+    return a if a.ndim == 0 else np.ascontiguousarray(a)
 
 
 def _as_array(name, value, size, batch=True):
     """Coerce to float64 C-contiguous of shape (size,) or, if batch, (K, size); reject non-finite."""
     try:
-        a = np.ascontiguousarray(value, dtype=float)
+        a = _real_array(name, value)
     except (TypeError, ValueError):
         raise TypeError(f"{name} must be an array of real numbers") from None
     ok = a.shape == (size,) or (batch and a.ndim == 2 and a.shape[1] == size and a.shape[0] >= 1)
@@ -27,7 +37,10 @@ def _as_array(name, value, size, batch=True):
 
 
 def _as_scalar_or_batch(name, value, K):
-    a = np.ascontiguousarray(value, dtype=float)
+    try:
+        a = _real_array(name, value)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a real number or an array of them") from None
     if a.ndim == 0:
         a = np.full(K, float(a))
     if a.shape != (K,):
@@ -35,6 +48,24 @@ def _as_scalar_or_batch(name, value, K):
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{name} must be finite (got NaN or inf)")
     return a
+
+
+def _as_real_scalar(name, value):
+    if isinstance(value, bool) or np.ndim(value) != 0:
+        raise TypeError(f"{name} must be a real number, got {type(value).__name__}")
+    try:
+        return float(_real_array(name, value))
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a real number, got {type(value).__name__}") from None
+
+
+def _pair(u, ud):
+    """Broadcast a (u, ud) pair of (n,) or (K, n) arrays; ValueError naming them when the rows differ."""
+    U, UD = np.atleast_2d(u), np.atleast_2d(ud)
+    if U.shape[0] != UD.shape[0] and 1 not in (U.shape[0], UD.shape[0]):
+        raise ValueError(f"u and ud must have the same number of rows, got {U.shape[0]} and {UD.shape[0]}")
+    U, UD = np.broadcast_arrays(U, UD)
+    return np.ascontiguousarray(U), np.ascontiguousarray(UD)
 
 
 def hermite(x, l):
@@ -74,13 +105,13 @@ class Arm:
     def __init__(self, N, params=None, minv="banded"):
         if isinstance(N, bool) or not isinstance(N, (int, np.integer)):
             raise TypeError(f"N must be an integer >= 1, got {type(N).__name__}")
-        if N < 1:
-            raise ValueError(f"N must be an integer >= 1, got {N}")
+        if N < 1 or N > MAX_N:
+            raise ValueError(f"N must be an integer in [1, {MAX_N}], got {N}")
         if params is None:
             params = ArmParams()
         if not isinstance(params, ArmParams):
             raise TypeError(f"params must be an ArmParams, got {type(params).__name__}")
-        if minv not in _MINV:
+        if not isinstance(minv, str) or minv not in _MINV:
             raise ValueError(f"minv must be one of {sorted(_MINV)}, got {minv!r}")
         self.N = int(N)
         self.n = 2 * self.N + 1
@@ -145,22 +176,20 @@ class Arm:
         """C(u, ud) of eq. (14) (Christoffel symbols), shape (n, n) or (K, n, n)."""
         u = _as_array("u", u, self.n)
         ud = _as_array("ud", ud, self.n)
-        U, UD = np.broadcast_arrays(np.atleast_2d(u), np.atleast_2d(ud))
+        U, UD = _pair(u, ud)
         out = self._out(U.shape[0], self.n, self.n)
         for k in range(U.shape[0]):
-            self._model.coriolis_matrix(self._p, self._ptr(np.ascontiguousarray(U[k])),
-                                        self._ptr(np.ascontiguousarray(UD[k])), self._ptr(out[k]))
+            self._model.coriolis_matrix(self._p, self._ptr(U[k]), self._ptr(UD[k]), self._ptr(out[k]))
         return out if (u.ndim == 2 or ud.ndim == 2) else out[0]
 
     def coriolis_vector(self, u, ud):
         """C(u, ud) ud, shape (n,) or (K, n) [N m, N]."""
         u = _as_array("u", u, self.n)
         ud = _as_array("ud", ud, self.n)
-        U, UD = np.broadcast_arrays(np.atleast_2d(u), np.atleast_2d(ud))
+        U, UD = _pair(u, ud)
         out = self._out(U.shape[0], self.n)
         for k in range(U.shape[0]):
-            self._model.coriolis_vector(self._p, self._ptr(np.ascontiguousarray(U[k])),
-                                        self._ptr(np.ascontiguousarray(UD[k])), self._ptr(out[k]))
+            self._model.coriolis_vector(self._p, self._ptr(U[k]), self._ptr(UD[k]), self._ptr(out[k]))
         return out if (u.ndim == 2 or ud.ndim == 2) else out[0]
 
     # -- dynamics ----------------------------------------------------------------------------------------------
@@ -177,7 +206,7 @@ class Arm:
         """u_ddot = M^-1 (b tau - C ud - K u - beta K ud), shape (n,) or (K, n); tau [N m] scalar or (K,)."""
         u = _as_array("u", u, self.n)
         ud = _as_array("ud", ud, self.n)
-        U, UD = (np.ascontiguousarray(a) for a in np.broadcast_arrays(np.atleast_2d(u), np.atleast_2d(ud)))
+        U, UD = _pair(u, ud)
         K = U.shape[0]
         T = _as_scalar_or_batch("tau", tau, K)
         out = self._out(K, self.n)
@@ -198,8 +227,10 @@ class Arm:
     def rk4_step(self, x, tau, dt):
         """One classic RK4 step of length dt [s] with tau [N m] held, shape (2n,)."""
         x = _as_array("x", x, self.nx, batch=False)
+        dt = _as_real_scalar("dt", dt)
+        tau = _as_real_scalar("tau", tau)
         if not (np.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt must be a finite number > 0, got {dt}")
+            raise ValueError(f"dt must be a finite number > 0 s, got {dt}")
         if not np.isfinite(tau):
             raise ValueError(f"tau must be finite, got {tau}")
         out = self._out(self.nx)
@@ -244,7 +275,10 @@ class Arm:
         Built from the arm's own Hermite shape functions; the theta column is zero (deflection is measured in
         the rotating frame).
         """
-        xs = np.atleast_1d(np.asarray(xs, dtype=float))
+        try:
+            xs = np.atleast_1d(_real_array("xs", xs))
+        except (TypeError, ValueError):
+            raise TypeError("xs must be an array of real numbers (distances from the hub in m)") from None
         if xs.ndim != 1 or not np.all(np.isfinite(xs)):
             raise ValueError("xs must be a finite 1-d array of distances from the hub [m]")
         L = self.params.L

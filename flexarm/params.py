@@ -5,11 +5,11 @@ import math
 
 
 def _check(name, value, *, positive=False, nonnegative=False):
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        try:
-            value = float(value)
-        except (TypeError, ValueError):
-            raise TypeError(f"{name} must be a real number, got {type(value).__name__}") from None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or isinstance(value, complex):
+        # numpy scalars are accepted: np.float64 is a float, np.integer is handled below
+        import numbers
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            raise TypeError(f"{name} must be a real number, got {type(value).__name__}")
     value = float(value)
     if not math.isfinite(value):
         raise ValueError(f"{name} must be finite, got {value}")
