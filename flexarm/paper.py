@@ -26,13 +26,14 @@ CHOICES = {
     "integrator": "classic RK4, fixed step, zero-order hold of the torque over each control period",
     "initial_state": "rest at theta = 0, undeformed",
     "why": (
-        "The paper gives no horizon, integrator or sampling period. Horizon 5 s: every case settles into "
-        "the 2% band of the tip reference within it (the settling times below). Control period 1 ms: "
-        "about 9 samples per period of the fastest mode the N=2 controller models (707 rad/s) and a "
-        "typical rate for a motor torque loop. RK4 step 0.1 ms: the fastest plant mode (N=6, about "
-        "7.9e3 rad/s) gives omega*dt = 0.79, inside RK4's stability limit 2.83 and accurate for the modes "
-        "that carry energy; halving dt changes the tip position by less than the figures resolve "
-        "(see 'dt_check')."),
+        "The paper gives no horizon, integrator or sampling period. Horizon 5 s: long enough for the "
+        "light-payload runs to settle into the 2% band of the tip reference (see the settling times; the "
+        "0.5 kg and unknown-payload runs are still converging at 5 s), and short enough that the loop's "
+        "unstable unmodelled mode (see 'stability') has not yet grown large: undamped, every run diverges "
+        "some seconds later. Control period 1 ms: about 9 samples per period of the fastest mode the N=2 "
+        "controller models (707 rad/s) and a typical rate for a motor torque loop. RK4 step 0.1 ms: the "
+        "fastest plant mode (N=6, about 7.9e3 rad/s) gives omega*dt = 0.79, inside RK4's stability limit "
+        "2.83; halving dt changes the tip position by less than the figures resolve (see 'dt_check')."),
 }
 
 
@@ -127,11 +128,26 @@ def run_paper(out_dir, horizon=None, control_period=None, dt=None, plots=True, l
         from . import plots as P
         summary["figures"] = P.paper_figures(runs, out)
     summary["total_wall_time_s"] = time.perf_counter() - t0
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
+    (out / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2, allow_nan=False) + "\n")
     if log:
         log(format_summary(summary))
         log(f"wrote {out / 'summary.json'}" + (f" and {len(summary.get('figures', []))} figures" if plots else ""))
     return summary
+
+
+def _json_safe(obj):
+    """Standard JSON: NaN and infinities become null, numpy scalars plain numbers."""
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
 
 
 def _stability(control_period, horizon, dt, log):
@@ -163,7 +179,7 @@ def _stability(control_period, horizon, dt, log):
         out["damped_long_run"] = {"damping_s": damped, "horizon_s": long_h,
                                   "linearized_loop_max_real_per_s": float(ev2[0].real),
                                   "sampled_loop_spectral_radius": float(np.abs(z2[0])),
-                                  "final_tip_position_error_m": float(r.tip_position[-1] - THETA_REF),
+                                  "final_tip_position_error_m": float(r.tip_position[-1] - p2.params.L * THETA_REF),
                                   "max_abs_tip_deflection_last_second_m":
                                       float(np.max(np.abs(r.tip_deflection[r.t > long_h - 1])))}
     return out

@@ -132,7 +132,8 @@ def simulate(plant, controller, t_final, control_period=1e-3, dt=1e-4, x0=None, 
     controller : NonlinearController or callable
         The seed's law (fast path, in C), or any ``controller(t, x_plant) -> tau`` (slower Python path).
     t_final : float
-        Horizon [s], > 0.
+        Horizon [s], > 0. The run covers ceil(t_final / control_period) whole periods, so it ends at
+        t_final when that is a whole number of periods and up to one period later otherwise.
     control_period : float or None
         Sampling period [s], a whole multiple of dt: the law reads the state at t_k = k control_period and
         its torque is held until t_{k+1}. None evaluates the law at every RK4 stage (continuous control;
