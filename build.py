@@ -3,7 +3,7 @@
 `pip install .` builds ``flexarm._flexarm`` with every N found in generated/; ``flexarm.Arm(N=...)`` for any
 other N calls :func:`make_builder` on a freshly derived folder (see flexarm/_compile.py).
 
-Compiler flags: ``-O3`` plus ``FLEXARM_ARCH_FLAGS`` (default ``-march=native``; set it to an empty string or,
+Compiler flags: ``-O3 -fno-tree-vectorize`` (see csrc/kernels.h) plus ``FLEXARM_ARCH_FLAGS`` (default ``-march=native``; set it to an empty string or,
 e.g., ``-march=x86-64-v2`` for a portable build).
 """
 
@@ -23,7 +23,8 @@ CDEF_FILES = ("flexarm_cdef.h", "bench_cdef.h", "rt_cdef.h")
 def compile_flags():
     """-O3 and the architecture flags (env FLEXARM_ARCH_FLAGS, default -march=native)."""
     arch = os.environ.get("FLEXARM_ARCH_FLAGS", "-march=native").split()
-    return ["-O3", "-std=gnu99", "-Wall", "-Wextra", "-Wno-unused-parameter", *arch]
+    # -fno-tree-vectorize: see csrc/kernels.h (the short per-step sweeps run faster scalar)
+    return ["-O3", "-fno-tree-vectorize", "-std=gnu99", "-Wall", "-Wextra", "-Wno-unused-parameter", *arch]
 
 
 def generated_ns(folder=GENERATED):

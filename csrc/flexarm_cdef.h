@@ -22,7 +22,7 @@ typedef struct flexarm_arm {
     double *work; void *block;
 } flexarm_arm;
 typedef struct flexarm_ctrl {
-    const flexarm_arm *arm; double m_nominal; double theta_ref; double eps; double *F; double *P; void *block;
+    const flexarm_arm *arm; double m_nominal; double theta_ref; double eps; double *F; double *P; double *P_lower_t; void *block;
 } flexarm_ctrl;
 typedef struct flexarm_model {
     int N; int n; int nx; const char *input_hash;

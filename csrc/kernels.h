@@ -15,6 +15,16 @@
 
 #include <math.h>
 
+/* The per-step kernels are short, latency-bound sweeps over arrays written just before by scalar stores:
+ * auto-vectorization there costs more (store-forwarding stalls) than it gains, so the extension is built with
+ * -fno-tree-vectorize (build.py). The controller step is the exception: its (P e)_lower is a dense product
+ * that vectorizes well, so it opts back in. Measured with `flexarm bench`; see README. */
+#if defined(__GNUC__) && !defined(__clang__)
+#define FLEXARM_VECTORIZE __attribute__((optimize("tree-vectorize")))
+#else
+#define FLEXARM_VECTORIZE
+#endif
+
 /* a . b with four partial sums: a short dependency chain instead of one of length n */
 static inline double flexarm_k_dot(int n, const double *restrict a, const double *restrict b)
 {
@@ -28,27 +38,6 @@ static inline double flexarm_k_dot(int n, const double *restrict a, const double
     }
     for (; i < n; ++i) s0 += a[i] * b[i];
     return (s0 + s1) + (s2 + s3);
-}
-
-/* ku = K_qq (q + beta qd), dq = D q for the flexible block, by 2x2 node blocks (every output row is an
- * independent sum: no dependency chain through memory); inputs are u, ud of length 2N+1. */
-static inline void flexarm_k_band(const flexarm_cache *c, int N, double beta, const double *restrict u,
-                                  const double *restrict ud, double *restrict ku, double *restrict dq)
-{
-    const double *restrict q = u + 1, *restrict qd = ud + 1;
-    for (int j = 0; j < N; ++j) {
-        const int jm = j > 0 ? j - 1 : 0, jp = j < N - 1 ? j + 1 : N - 1; /* edge blocks are zero */
-        const double *restrict K = c->kb + 12 * j, *restrict D = c->db + 12 * j;
-        const double qm0 = q[2 * jm], qm1 = q[2 * jm + 1], q0 = q[2 * j], q1 = q[2 * j + 1];
-        const double qp0 = q[2 * jp], qp1 = q[2 * jp + 1];
-        const double wm0 = qm0 + beta * qd[2 * jm], wm1 = qm1 + beta * qd[2 * jm + 1];
-        const double w0 = q0 + beta * qd[2 * j], w1 = q1 + beta * qd[2 * j + 1];
-        const double wp0 = qp0 + beta * qd[2 * jp], wp1 = qp1 + beta * qd[2 * jp + 1];
-        ku[2 * j] = K[0] * wm0 + K[1] * wm1 + K[4] * w0 + K[5] * w1 + K[8] * wp0 + K[9] * wp1;
-        ku[2 * j + 1] = K[2] * wm0 + K[3] * wm1 + K[6] * w0 + K[7] * w1 + K[10] * wp0 + K[11] * wp1;
-        dq[2 * j] = D[0] * qm0 + D[1] * qm1 + D[4] * q0 + D[5] * q1 + D[8] * qp0 + D[9] * qp1;
-        dq[2 * j + 1] = D[2] * qm0 + D[3] * qm1 + D[6] * q0 + D[7] * q1 + D[10] * qp0 + D[11] * qp1;
-    }
 }
 
 /* z = M_qq^-1 v (v, z of length 2N) by the cached block LDU factors: two sweeps over the N nodes. */
@@ -95,65 +84,136 @@ static inline void flexarm_k_arrow_solve(const flexarm_cache *c, int N, const do
     for (int i = 0; i < nq; ++i) x[1 + i] -= c->gw[i] * x0;
 }
 
-/* Coefficients of M^-1 v = x - alpha w1 - beta w2 where x = M_bar_0^-1 v and
- * M = M_bar_0 + s e1 e1^T + m d2 d2^T, d2 = L e1 + e_tip (Appendix A, signed rank-one form). */
-static inline int flexarm_k_update(const flexarm_cache *c, double L, int tip, double s, double m, double x0,
-                                   double xtip, double *alpha, double *beta)
+/* The rank-two update (Appendix A, signed rank-one form of its first correction):
+ *   M = M_bar_0 + s e1 e1^T + m d2 d2^T, d2 = L e1 + e_tip,   M^-1 v = x - alpha w1 - beta w2,
+ * x = M_bar_0^-1 v, w1 = M_bar_0^-1 e1, w2 = M_bar_0^-1 d2 (cached). What depends on s and m only
+ * (the denominators 1 + s g11 and 1 + m d2^T Gamma d2) is prepared first, with one division, so its latency
+ * overlaps the solve for x; alpha and beta then take multiplications only. */
+typedef struct flexarm_k_upd {
+    double r1;     /* s / (1 + s g11) */
+    double c1;     /* r1 g12 */
+    double b_den;  /* m / (1 + m (g22 - c1 g12)) */
+    int status;
+} flexarm_k_upd;
+
+static inline flexarm_k_upd flexarm_k_update_prep(const flexarm_cache *c, double s, double m)
 {
+    flexarm_k_upd u;
     const double den1 = 1.0 + s * c->g11;
-    if (!(den1 > 0.0)) return isfinite(s) ? FLEXARM_ERR_NOT_PD : FLEXARM_ERR_NONFINITE;
-    const double r1 = s / den1;
-    const double a = r1 * x0;
-    const double c1 = r1 * c->g12;
-    const double den2 = 1.0 + m * (c->g22 - c1 * c->g12);
-    if (!(den2 > 0.0)) return isfinite(m) ? FLEXARM_ERR_NOT_PD : FLEXARM_ERR_NONFINITE;
+    /* den2 den1 = den1 (1 + m g22) - m s g12^2: one reciprocal serves both */
+    const double prod = den1 * (1.0 + m * c->g22) - m * s * c->g12 * c->g12;
+    const double inv = 1.0 / (den1 * prod);
+    u.r1 = s * prod * inv;
+    u.c1 = u.r1 * c->g12;
+    u.b_den = m * den1 * den1 * inv;
+    u.status = (den1 > 0.0 && prod > 0.0) ? FLEXARM_OK
+               : (isfinite(s) && isfinite(m)) ? FLEXARM_ERR_NOT_PD : FLEXARM_ERR_NONFINITE;
+    return u;
+}
+
+static inline void flexarm_k_update_apply(const flexarm_cache *c, const flexarm_k_upd *u, double L, int tip,
+                                          double x0, double xtip, double *alpha, double *beta)
+{
+    const double a = u->r1 * x0;
     const double r = L * (x0 - a * c->w1[0]) + (xtip - a * c->w1[tip]);
-    const double b = m * r / den2;
-    *alpha = a - b * c1;
+    const double b = u->b_den * r;
+    *alpha = a - b * u->c1;
     *beta = b;
+}
+
+/* out = M^-1 v for a prepared update; O(N) (dense = 0) or the paper's dense M_bar_0^-1 path. */
+static inline int flexarm_k_minv_prepped(const flexarm_arm *arm, int N, int dense, const flexarm_k_upd *u,
+                                         const double *restrict v, double *restrict out)
+{
+    const flexarm_cache *c = &arm->cache;
+    const int n = 2 * N + 1, nq = 2 * N, tip = n - 2;
+    if (u->status != FLEXARM_OK) return u->status;
+    double alpha, beta;
+    if (dense) {
+        double x[n];
+        for (int i = 0; i < n; ++i) x[i] = flexarm_k_dot(n, c->ainv + i * n, v);
+        flexarm_k_update_apply(c, u, arm->params.L, tip, x[0], x[tip], &alpha, &beta);
+        for (int i = 0; i < n; ++i) out[i] = x[i] - alpha * c->w1[i] - beta * c->w2[i];
+        return FLEXARM_OK;
+    }
+    /* theta by the Schur complement: g^T M_qq^-1 v_q = gw^T v_q, so it does not wait for the block solve */
+    const double x0 = c->schur_inv * (v[0] - flexarm_k_dot(nq, c->gw, v + 1));
+    double z[nq];
+    flexarm_k_block_solve(c, N, v + 1, z);
+    flexarm_k_update_apply(c, u, arm->params.L, tip, x0, z[tip - 1] - c->gw[tip - 1] * x0, &alpha, &beta);
+    out[0] = x0 - alpha * c->w1[0] - beta * c->w2[0];
+    for (int i = 0; i < nq; ++i) out[1 + i] = z[i] - c->gw[i] * x0 - alpha * c->w1[1 + i] - beta * c->w2[1 + i];
     return FLEXARM_OK;
 }
 
-/* out = M^-1 v with M = M_bar_0 + s e1 e1^T + m d2 d2^T; O(N) (dense = 0) or the paper's dense path. */
+/* out = M^-1 v with M = M_bar_0 + s e1 e1^T + m d2 d2^T. */
 static inline int flexarm_k_minv(const flexarm_arm *arm, int N, int dense, double s, double m,
                                  const double *restrict v, double *restrict out)
 {
-    const flexarm_cache *c = &arm->cache;
-    const int n = 2 * N + 1, tip = n - 2;
-    double x[n];
-    if (dense) {
-        for (int i = 0; i < n; ++i) {
-            x[i] = flexarm_k_dot(n, c->ainv + i * n, v);
-        }
-    } else {
-        flexarm_k_arrow_solve(c, N, v, x);
-    }
-    double alpha, beta;
-    const int status = flexarm_k_update(c, arm->params.L, tip, s, m, x[0], x[tip], &alpha, &beta);
-    if (status != FLEXARM_OK) return status;
-    for (int i = 0; i < n; ++i) out[i] = x[i] - alpha * c->w1[i] - beta * c->w2[i];
-    return FLEXARM_OK;
+    const flexarm_k_upd u = flexarm_k_update_prep(&arm->cache, s, m);
+    return flexarm_k_minv_prepped(arm, N, dense, &u, v, out);
 }
 
-/* Generalized forces f = b tau - C(u, ud) ud - K (u + beta ud) and s = q^T D q, from the banded pieces:
- * C ud = [2 thd (Dq . qd), -thd^2 Dq] (Christoffel form; only m11 depends on q). f_lin (nullable) gets
- * the same without the Coriolis/centrifugal term. */
+/* Generalized forces f = b tau - C(u, ud) ud - K (u + beta ud) and s = q^T D q, O(N) in one pass over the
+ * nodes: C ud = [2 thd (Dq . qd), -thd^2 Dq] (Christoffel form; only m11 depends on q), K and D block
+ * tridiagonal with the same blocks at every node of the uniform mesh but the tip (checked at init), so the
+ * 2 x 12 coefficients stay in registers. f_lin (nullable) gets b tau - K (u + beta ud). */
 static inline double flexarm_k_forces(const flexarm_arm *arm, int N, const double *restrict u,
                                       const double *restrict ud, double tau, double *restrict f,
                                       double *restrict f_lin)
 {
-    const int nq = 2 * N;
-    double ku[nq], dq[nq];
-    flexarm_k_band(&arm->cache, N, arm->params.damping, u, ud, ku, dq);
-    const double s = flexarm_k_dot(nq, u + 1, dq), dqd = flexarm_k_dot(nq, ud + 1, dq);
-    const double thd = ud[0];
-    f[0] = tau - 2.0 * thd * dqd;
-    for (int i = 0; i < nq; ++i) f[1 + i] = thd * thd * dq[i] - ku[i];
-    if (f_lin) {
-        f_lin[0] = tau;
-        for (int i = 0; i < nq; ++i) f_lin[1 + i] = -ku[i];
+    const flexarm_cache *c = &arm->cache;
+    const double beta = arm->params.damping, thd = ud[0], thd2 = thd * thd;
+    const double *restrict q = u + 1, *restrict qd = ud + 1;
+    /* node-0 row: diagonal block D (slots 4..7) and upper block U (8..11); the lower block is U^T */
+    const double *K0 = c->kb, *D0 = c->db;
+    const double ka = K0[4], kb = K0[5], kc = K0[6], kd = K0[7], ke = K0[8], kf = K0[9], kg = K0[10], kh = K0[11];
+    const double da = D0[4], db = D0[5], dc = D0[6], dd = D0[7], de = D0[8], df = D0[9], dg = D0[10], dh = D0[11];
+    double s0 = 0.0, s1 = 0.0, r0 = 0.0, r1 = 0.0;
+    double wm0 = 0.0, wm1 = 0.0, qm0 = 0.0, qm1 = 0.0; /* node j-1 (the clamp for j = 0) */
+    double q0 = q[0], q1 = q[1], w0 = q0 + beta * qd[0], w1 = q1 + beta * qd[1];
+    for (int j = 0; j < N - 1; ++j) {
+        const double qp0 = q[2 * j + 2], qp1 = q[2 * j + 3];
+        const double wp0 = qp0 + beta * qd[2 * j + 2], wp1 = qp1 + beta * qd[2 * j + 3];
+        const double ku0 = ke * wm0 + kg * wm1 + ka * w0 + kb * w1 + ke * wp0 + kf * wp1;
+        const double ku1 = kf * wm0 + kh * wm1 + kc * w0 + kd * w1 + kg * wp0 + kh * wp1;
+        const double dq0 = de * qm0 + dg * qm1 + da * q0 + db * q1 + de * qp0 + df * qp1;
+        const double dq1 = df * qm0 + dh * qm1 + dc * q0 + dd * q1 + dg * qp0 + dh * qp1;
+        f[1 + 2 * j] = thd2 * dq0 - ku0;
+        f[2 + 2 * j] = thd2 * dq1 - ku1;
+        if (f_lin) {
+            f_lin[1 + 2 * j] = -ku0;
+            f_lin[2 + 2 * j] = -ku1;
+        }
+        s0 += q0 * dq0;
+        s1 += q1 * dq1;
+        r0 += qd[2 * j] * dq0;
+        r1 += qd[2 * j + 1] * dq1;
+        wm0 = w0, wm1 = w1, qm0 = q0, qm1 = q1;
+        w0 = wp0, w1 = wp1, q0 = qp0, q1 = qp1;
     }
-    return s;
+    { /* the tip node: its own diagonal blocks, no upper neighbour */
+        const int j = N - 1;
+        const double *KT = c->kb + 12 * j + 4, *DT = c->db + 12 * j + 4;
+        const double ku0 = (ke * wm0 + kg * wm1) + (KT[0] * w0 + KT[1] * w1);
+        const double ku1 = (kf * wm0 + kh * wm1) + (KT[2] * w0 + KT[3] * w1);
+        const double dq0 = (de * qm0 + dg * qm1) + (DT[0] * q0 + DT[1] * q1);
+        const double dq1 = (df * qm0 + dh * qm1) + (DT[2] * q0 + DT[3] * q1);
+        f[1 + 2 * j] = thd2 * dq0 - ku0;
+        f[2 + 2 * j] = thd2 * dq1 - ku1;
+        if (f_lin) {
+            f_lin[1 + 2 * j] = -ku0;
+            f_lin[2 + 2 * j] = -ku1;
+        }
+        s0 += q0 * dq0;
+        s1 += q1 * dq1;
+        r0 += qd[2 * j] * dq0;
+        r1 += qd[2 * j + 1] * dq1;
+    }
+    const double dqd = r0 + r1;
+    f[0] = tau - 2.0 * thd * dqd;
+    if (f_lin) f_lin[0] = tau;
+    return s0 + s1;
 }
 
 #endif /* FLEXARM_KERNELS_H */

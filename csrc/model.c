@@ -93,6 +93,25 @@ static void block_solve(const flexarm_cache *c, int N, const double *v, double *
     flexarm_k_block_solve(c, N, v, z);
 }
 
+/* The per-step kernel (kernels.h, flexarm_k_forces) uses node 0's blocks for every node but the tip's
+ * diagonal: check that rows (j, j-1), (j, j), (j, j+1) repeat (U^T, D, U) along the uniform mesh. */
+static int rows_uniform(const double *rows, int N)
+{
+    const double *D = rows + 4, *U = rows + 8;
+    const double Ut[4] = {U[0], U[2], U[1], U[3]};
+    double scale = 0.0;
+    for (int k = 0; k < 12; ++k) scale = fmax(scale, fabs(rows[k]));
+    const double tol = 1e-12 * scale;
+    for (int j = 1; j < N; ++j) {
+        const double *r = rows + 12 * j;
+        for (int k = 0; k < 4; ++k) {
+            if (fabs(r[k] - Ut[k]) > tol) return 0;
+            if (j < N - 1 && (fabs(r[4 + k] - D[k]) > tol || fabs(r[8 + k] - U[k]) > tol)) return 0;
+        }
+    }
+    return 1;
+}
+
 static int build_cache(flexarm_arm *arm)
 {
     const flexarm_model *md = arm->model;
@@ -135,6 +154,7 @@ static int build_cache(flexarm_arm *arm)
     c->g22 = arm->params.L * c->w2[0] + c->w2[tip];
     md->stiffness_matrix(&arm->params, M);
     node_rows(M, n, c->kb);
+    if (!rows_uniform(c->kb, N) || !rows_uniform(c->db, N)) status = FLEXARM_ERR_ARG;
 done:
     free(M);
     return status;
@@ -258,7 +278,8 @@ int flexarm_ctrl_init(flexarm_ctrl *c, const flexarm_arm *arm, double m_nominal,
     if (!(isfinite(m_nominal) && m_nominal >= 0.0) || !isfinite(theta_ref) || !(isfinite(eps) && eps > 0.0))
         return FLEXARM_ERR_ARG;
     const int nx = arm->model->nx;
-    double *block = (double *)malloc(sizeof(double) * (size_t)(nx + nx * nx));
+    const int n = arm->model->n;
+    double *block = (double *)malloc(sizeof(double) * (size_t)(nx + nx * nx + nx * n));
     if (!block) return FLEXARM_ERR_NOMEM;
     for (int i = 0; i < nx + nx * nx; ++i) {
         const double v = i < nx ? F[i] : P[i - nx];
@@ -275,6 +296,9 @@ int flexarm_ctrl_init(flexarm_ctrl *c, const flexarm_arm *arm, double m_nominal,
     c->eps = eps;
     c->F = block;
     c->P = block + nx;
+    c->P_lower_t = c->P + nx * nx;
+    for (int j = 0; j < nx; ++j)
+        for (int i = 0; i < n; ++i) c->P_lower_t[j * n + i] = P[(n + i) * nx + j];
     c->block = block;
     return FLEXARM_OK;
 }

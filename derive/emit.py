@@ -129,40 +129,41 @@ int {pre}state_derivative(const flexarm_arm *arm, const double *x, double tau, d
  *   B^T P e = (M^-1 e1) . (P e)_lower, e^T P (Delta A + Delta B F) e = (P e)_lower . h.
  * M is the controller's model with the payload it believes (arm->params.m); M0 that model at rest under
  * c->m_nominal. Only the lower half of P e is needed: its n x nx multiplications dominate the cost. */
-int {pre}ctrl_step(const flexarm_ctrl *c, const double *x, double *tau, double *parts)
+FLEXARM_VECTORIZE int {pre}ctrl_step(const flexarm_ctrl *c, const double *x, double *tau, double *parts)
 {{
     const flexarm_arm *arm = c->arm;
     const flexarm_cache *k = &arm->cache;
-    const double *P = c->P;
+    const double *PT = c->P_lower_t;
     const double *F = c->F;
     double e[{PRE}NX];
     for (int i = 0; i < {PRE}NX; ++i) e[i] = x[i];
     e[0] -= c->theta_ref;
-    double fe = 0.0;
-    for (int i = 0; i < {PRE}NX; ++i) fe += F[i] * e[i];
-    double pe[{PRE}NQ];
-    for (int i = 0; i < {PRE}NQ; ++i) {{
-        const double *row = P + ({PRE}NQ + i) * {PRE}NX;
-        double acc = 0.0;
-        for (int j = 0; j < {PRE}NX; ++j) acc += row[j] * e[j];
-        pe[i] = acc;
-    }}
+    const double fe = flexarm_k_dot({PRE}NX, F, e);
+    double pe[{PRE}NQ]; /* lower half of P e, as a sum of columns: no long reductions */
+    for (int i = 0; i < {PRE}NQ; ++i) pe[i] = PT[i] * e[0];
+    for (int j = 1; j < {PRE}NX; ++j)
+        for (int i = 0; i < {PRE}NQ; ++i) pe[i] += PT[j * {PRE}NQ + i] * e[j];
+    /* forces without the torque: by linearity M^-1 (f + fe e1) = M^-1 f + fe M^-1 e1, so the solves need not
+     * wait for F e */
     double f0[{PRE}NQ], f1[{PRE}NQ], h0[{PRE}NQ], h1[{PRE}NQ];
-    const double s = flexarm_k_forces(arm, {N}, x, x + {PRE}NQ, fe, f1, f0);
-    int status = flexarm_k_minv(arm, {N}, 0, s, arm->params.m, f1, h1);
+    const double s = flexarm_k_forces(arm, {N}, x, x + {PRE}NQ, 0.0, f1, f0);
+    /* one prepared update serves M^-1 f1 and M^-1 e1; M0 is the model at rest (s = 0) under m_nominal */
+    const flexarm_k_upd um = flexarm_k_update_prep(k, s, arm->params.m);
+    const flexarm_k_upd u0 = flexarm_k_update_prep(k, 0.0, c->m_nominal);
+    int status = flexarm_k_minv_prepped(arm, {N}, 0, &um, f1, h1);
     if (status != FLEXARM_OK) return status;
-    status = flexarm_k_minv(arm, {N}, 0, 0.0, c->m_nominal, f0, h0);
+    status = flexarm_k_minv_prepped(arm, {N}, 0, &u0, f0, h0);
     if (status != FLEXARM_OK) return status;
-    /* M^-1 e1 = (1 - alpha) w1 - beta w2, since M_bar_0^-1 e1 = w1 */
-    double alpha, beta;
-    status = flexarm_k_update(k, arm->params.L, {PRE}U_TIP, s, arm->params.m, k->w1[0], k->w1[{PRE}U_TIP],
-                              &alpha, &beta);
-    if (status != FLEXARM_OK) return status;
-    double w = 0.0, num = 0.0;
-    for (int i = 0; i < {PRE}NQ; ++i) {{
-        w += ((1.0 - alpha) * k->w1[i] - beta * k->w2[i]) * pe[i];
-        num += pe[i] * (h1[i] - h0[i]);
-    }}
+    /* M^-1 e1 = (1 - a) w1 - b w2 and M0^-1 e1 = (1 - a0) w1 - b0 w2, since M_bar_0^-1 e1 = w1 */
+    double a, b, a0, b0;
+    flexarm_k_update_apply(k, &um, arm->params.L, {PRE}U_TIP, k->w1[0], k->w1[{PRE}U_TIP], &a, &b);
+    flexarm_k_update_apply(k, &u0, arm->params.L, {PRE}U_TIP, k->w1[0], k->w1[{PRE}U_TIP], &a0, &b0);
+    double dh[{PRE}NQ];
+    for (int i = 0; i < {PRE}NQ; ++i) dh[i] = h1[i] - h0[i];
+    const double pw1 = flexarm_k_dot({PRE}NQ, pe, k->w1), pw2 = flexarm_k_dot({PRE}NQ, pe, k->w2);
+    const double w = (1.0 - a) * pw1 - b * pw2;             /* B^T P e */
+    const double w0 = (1.0 - a0) * pw1 - b0 * pw2;          /* B0^T P e */
+    const double num = flexarm_k_dot({PRE}NQ, pe, dh) + fe * (w - w0); /* e^T P (Delta A + Delta B F) e */
     const double nb = w * w;
     const double pe_eps = -w * num / (nb >= c->eps ? nb : c->eps);
     *tau = fe + pe_eps;
