@@ -9,7 +9,7 @@ import numpy as np
 def _cmd_paper(args):
     from .paper import run_paper
     run_paper(args.out, horizon=args.horizon, control_period=args.control_period, dt=args.dt,
-              plots=not args.no_plots)
+              plots=not args.no_plots, damping=args.damping)
     return 0
 
 
@@ -49,6 +49,8 @@ def build_parser():
     p.add_argument("--horizon", type=float, default=None, help="simulated time [s] (default 5)")
     p.add_argument("--control-period", type=float, default=None, help="sampling period [s] (default 1e-3)")
     p.add_argument("--dt", type=float, default=None, help="RK4 step [s] (default 1e-4)")
+    p.add_argument("--damping", type=float, default=0.0,
+                   help="structural (Kelvin-Voigt) damping of the plant [s] (default 0, as in the paper)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.set_defaults(func=_cmd_paper)
     m = sub.add_parser("model", help="model summary: natural frequencies against the closed form")

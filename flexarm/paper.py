@@ -57,7 +57,7 @@ CASES = (
 
 
 def build_case(case, damping=0.0):
-    """(plant, controller) for a case of the study."""
+    """(plant, controller) for a case of the study; ``damping`` [s] is the plant's structural damping."""
     base = ArmParams.paper(m=case.actual, damping=damping)
     plant = Arm(PLANT_N, base)
     model = Arm(CTRL_N, ArmParams.paper(m=case.believed))
@@ -79,8 +79,14 @@ def _metrics(res, L):
     }
 
 
-def run_paper(out_dir, horizon=None, control_period=None, dt=None, plots=True, log=print):
-    """Run the study, write figures and DIR/summary.json; returns the summary dict."""
+def run_paper(out_dir, horizon=None, control_period=None, dt=None, plots=True, log=print, damping=0.0):
+    """Run the study, write figures and DIR/summary.json; returns the summary dict.
+
+    ``damping`` [s] gives the plant (not the controller's model) Kelvin-Voigt structural damping; the paper
+    has none (the default). The stability section always analyses the undamped plant.
+    """
+    if not (np.isfinite(damping) and damping >= 0):
+        raise ValueError(f"damping must be a finite number >= 0 s, got {damping!r}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     horizon = CHOICES["horizon_s"] if horizon is None else float(horizon)
@@ -89,7 +95,7 @@ def run_paper(out_dir, horizon=None, control_period=None, dt=None, plots=True, l
     t0 = time.perf_counter()
     runs, cases = {}, {}
     for case in CASES:
-        plant, ctrl = build_case(case)
+        plant, ctrl = build_case(case, damping=damping)
         res = simulate(plant, ctrl, horizon, control_period=control_period, dt=dt, progress=False)
         runs[case.name] = res
         res.save(out / case.name)
@@ -116,7 +122,7 @@ def run_paper(out_dir, horizon=None, control_period=None, dt=None, plots=True, l
         "schema": "flexarm.paper/1",
         "setup": dict(plant_N=PLANT_N, controller_N=CTRL_N, L_m=1.0, Ih_kg_m2=0.05, EI_N_m2=2.0, rho_kg_m=0.1,
                       theta_ref_rad=THETA_REF, eps=0.01, R=1.0, Q="I", nominal_payload_kg=NOMINAL,
-                      damping_s=0.0),
+                      damping_s=float(damping)),
         "choices": dict(CHOICES, horizon_s=horizon, control_period_s=control_period, dt_s=dt),
         "cases": cases,
         "known_vs_unknown": errors,
@@ -199,7 +205,8 @@ def _settle(ts):
 
 def format_summary(s):
     """Human-readable text of a summary dict."""
-    lines = ["flexarm paper: section 4 of the seed (plant N=6, controller N=2, theta_ref = pi/2)",
+    lines = ["flexarm paper: section 4 of the seed (plant N=6, controller N=2, theta_ref = pi/2)"
+             + (f"; plant damping beta = {s['setup']['damping_s']:g} s" if s["setup"]["damping_s"] else ""),
              f"  horizon {s['choices']['horizon_s']} s, control period {s['choices']['control_period_s'] * 1e3:g} ms "
              f"(zero-order hold), RK4 dt {s['choices']['dt_s'] * 1e3:g} ms",
              "",
