@@ -4,7 +4,7 @@
  * generalized coordinates), ud = du/dt, x = [u, ud] (nx = 2n), tau the hub torque.
  *
  * Lifetimes: flexarm_params (physical, set by the user), flexarm_cache (computed once per parameter set
- * by flexarm_arm_init), per-step work (inside flexarm_arm / flexarm_sim, allocated at init), stats.
+ * by flexarm_arm_init), per-step work (caller buffers, e.g. inside flexarm_sim, allocated at init), stats.
  * Per-step functions never allocate, print or lock; they return a FLEXARM_* status.
  */
 #ifndef FLEXARM_H
@@ -71,14 +71,14 @@ typedef struct flexarm_cache {
 
 struct flexarm_model;
 
-/* A model instance: descriptor, parameters, cache and per-step work. Not shared between threads. */
+/* A model instance: descriptor, parameters and cache; read-only after init, so one arm can serve several
+ * threads (per-step work buffers are the caller's). */
 typedef struct flexarm_arm {
     const struct flexarm_model *model;
     flexarm_params params;
     int minv_method;    /* FLEXARM_MINV_BANDED or FLEXARM_MINV_DENSE */
     flexarm_cache cache;
-    double *work;       /* 6 nx doubles: RK4 stages and scratch */
-    void *block;        /* owned allocation behind cache and work */
+    void *block;        /* owned allocation behind the cache */
 } flexarm_arm;
 
 /* The nonlinear feedback controller of section 3 (law (24)/(26)), evaluated on its own model `arm`.
@@ -122,19 +122,23 @@ typedef struct flexarm_model {
 const flexarm_model *flexarm_model_get(int N);
 int flexarm_arm_init(flexarm_arm *arm, const flexarm_model *model, const flexarm_params *p, int minv_method);
 void flexarm_arm_free(flexarm_arm *arm);
-int flexarm_arm_set_params(flexarm_arm *arm, const flexarm_params *p); /* recomputes the cache; init only */
 int flexarm_minv_apply(const flexarm_arm *arm, const double *u, const double *v, double *out);
 int flexarm_accel(const flexarm_arm *arm, const double *u, const double *ud, double tau, double *udd);
 int flexarm_state_derivative(const flexarm_arm *arm, const double *x, double tau, double *xdot);
-/* One classic RK4 step of length dt [s] with tau held; x_out may alias x. */
-int flexarm_rk4_step(flexarm_arm *arm, const double *x, double tau, double dt, double *x_out);
-/* Batched helpers over K states (rows), for the Python API. */
+/* One classic RK4 step of length dt [s] with tau held; x_out may alias x; work: 5 nx doubles. */
+int flexarm_rk4_step(const flexarm_arm *arm, const double *x, double tau, double dt, double *x_out, double *work);
+/* The same with tau given for the first stage and recomputed by law(ctx, x_stage, &tau) at the other three
+ * when law is not NULL (continuous control). */
+typedef int (*flexarm_stage_law)(void *ctx, const double *x, double *tau);
+int flexarm_rk4_step_law(const flexarm_arm *arm, const double *x, double tau, flexarm_stage_law law, void *ctx,
+                         double dt, double *x_out, double *work);
+/* Batched helpers over K states (rows), for the Python API; a non-finite output gives FLEXARM_ERR_NONFINITE. */
 int flexarm_accel_batch(const flexarm_arm *arm, int K, const double *U, const double *UD, const double *tau,
                         double *UDD);
 int flexarm_state_derivative_batch(const flexarm_arm *arm, int K, const double *X, const double *tau,
                                    double *XDOT);
 
-/* ---- controller runtime (csrc/ctrl.c) ---------------------------------------------------------- */
+/* ---- controller runtime (csrc/model.c) ---------------------------------------------------------- */
 int flexarm_ctrl_init(flexarm_ctrl *c, const flexarm_arm *arm, double m_nominal, double theta_ref, double eps,
                       const double *F, const double *P);
 void flexarm_ctrl_free(flexarm_ctrl *c);

@@ -18,8 +18,7 @@ typedef struct flexarm_cache {
 } flexarm_cache;
 struct flexarm_model;
 typedef struct flexarm_arm {
-    const struct flexarm_model *model; flexarm_params params; int minv_method; flexarm_cache cache;
-    double *work; void *block;
+    const struct flexarm_model *model; flexarm_params params; int minv_method; flexarm_cache cache; void *block;
 } flexarm_arm;
 typedef struct flexarm_ctrl {
     const flexarm_arm *arm; double m_nominal; double theta_ref; double eps; double *F; double *P; double *P_lower_t; void *block;
@@ -44,11 +43,10 @@ typedef struct flexarm_model {
 const flexarm_model *flexarm_model_get(int N);
 int flexarm_arm_init(flexarm_arm *arm, const flexarm_model *model, const flexarm_params *p, int minv_method);
 void flexarm_arm_free(flexarm_arm *arm);
-int flexarm_arm_set_params(flexarm_arm *arm, const flexarm_params *p);
 int flexarm_minv_apply(const flexarm_arm *arm, const double *u, const double *v, double *out);
 int flexarm_accel(const flexarm_arm *arm, const double *u, const double *ud, double tau, double *udd);
 int flexarm_state_derivative(const flexarm_arm *arm, const double *x, double tau, double *xdot);
-int flexarm_rk4_step(flexarm_arm *arm, const double *x, double tau, double dt, double *x_out);
+int flexarm_rk4_step(const flexarm_arm *arm, const double *x, double tau, double dt, double *x_out, double *work);
 int flexarm_accel_batch(const flexarm_arm *arm, int K, const double *U, const double *UD, const double *tau, double *UDD);
 int flexarm_state_derivative_batch(const flexarm_arm *arm, int K, const double *X, const double *tau, double *XDOT);
 int flexarm_ctrl_init(flexarm_ctrl *c, const flexarm_arm *arm, double m_nominal, double theta_ref, double eps, const double *F, const double *P);
@@ -58,13 +56,13 @@ int flexarm_ctrl_step_batch(const flexarm_ctrl *c, int K, const double *X, doubl
 
 /* sim.h */
 typedef struct flexarm_sim {
-    flexarm_arm *plant; const flexarm_ctrl *ctrl; double *map; double dt; int substeps; double tau_max;
+    const flexarm_arm *plant; const flexarm_ctrl *ctrl; double *map; double dt; int substeps; double tau_max;
     double t; double *x; double *xc; double *k; double tau; double parts[2]; int64_t samples; void *block;
 } flexarm_sim;
-int flexarm_sim_init(flexarm_sim *s, flexarm_arm *plant, const flexarm_ctrl *ctrl, const double *map, double dt, int substeps, double tau_max, const double *x0);
+int flexarm_sim_init(flexarm_sim *s, const flexarm_arm *plant, const flexarm_ctrl *ctrl, const double *map, double dt, int substeps, double tau_max, const double *x0);
 void flexarm_sim_free(flexarm_sim *s);
-int flexarm_sim_observe(const flexarm_sim *s, const double *x_plant, double *x_ctrl);
 int flexarm_sim_advance(flexarm_sim *s, double tau);
 int flexarm_sim_sample(flexarm_sim *s);
 int flexarm_sim_run(flexarm_sim *s, int64_t n_samples, int64_t record_every, int64_t capacity, double *T, double *X, double *TAU, double *PARTS, int64_t *n_recorded);
+int flexarm_sim_record_state(const flexarm_sim *s, double *T, double *X, double *TAU, double *PARTS);
 int flexarm_sim_rt_step(void *sim);

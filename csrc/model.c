@@ -14,6 +14,13 @@ static int params_valid(const flexarm_params *p)
            isfinite(p->damping) && p->damping >= 0.0;
 }
 
+static int all_finite(int n, const double *v)
+{
+    int ok = 1;
+    for (int i = 0; i < n; ++i) ok &= isfinite(v[i]);
+    return ok;
+}
+
 /* 2x2 helpers, row-major */
 static void mat2_mul(const double *a, const double *b, double *out)
 {
@@ -161,6 +168,10 @@ static int build_cache(flexarm_arm *arm)
     md->stiffness_matrix(&arm->params, M);
     node_rows(M, n, c->kb);
     if (!rows_uniform(c->kb, N) || !rows_uniform(c->db, N)) status = FLEXARM_ERR_ARG;
+    /* parameters at the edge of double range can overflow the cache: refuse rather than compute garbage */
+    if (status == FLEXARM_OK && !(all_finite(nq + 36 * N + nq + 2 * n + n * n, c->g) && isfinite(c->schur_inv) &&
+                                  isfinite(c->g11) && isfinite(c->g12) && isfinite(c->g22)))
+        status = FLEXARM_ERR_NONFINITE;
 done:
     free(M);
     return status;
@@ -172,8 +183,8 @@ int flexarm_arm_init(flexarm_arm *arm, const flexarm_model *model, const flexarm
     memset(arm, 0, sizeof(*arm));
     if (!params_valid(p)) return FLEXARM_ERR_ARG;
     if (minv_method != FLEXARM_MINV_BANDED && minv_method != FLEXARM_MINV_DENSE) return FLEXARM_ERR_ARG;
-    const int n = model->n, nq = n - 1, nx = model->nx;
-    const size_t count = (size_t)(nq + 36 * model->N + nq + 2 * n + n * n + 6 * nx);
+    const int n = model->n, nq = n - 1;
+    const size_t count = (size_t)(nq + 36 * model->N + nq + 2 * n + n * n);
     double *block = (double *)calloc(count, sizeof(double));
     if (!block) return FLEXARM_ERR_NOMEM;
     arm->model = model;
@@ -190,7 +201,6 @@ int flexarm_arm_init(flexarm_arm *arm, const flexarm_model *model, const flexarm
     c->w1 = c->gw + nq;
     c->w2 = c->w1 + n;
     c->ainv = c->w2 + n;
-    arm->work = c->ainv + n * n;
     const int status = build_cache(arm);
     if (status != FLEXARM_OK) flexarm_arm_free(arm);
     return status;
@@ -203,20 +213,14 @@ void flexarm_arm_free(flexarm_arm *arm)
     memset(arm, 0, sizeof(*arm));
 }
 
-int flexarm_arm_set_params(flexarm_arm *arm, const flexarm_params *p)
-{
-    if (!arm || !arm->model) return FLEXARM_ERR_ARG;
-    if (!params_valid(p)) return FLEXARM_ERR_ARG;
-    arm->params = *p;
-    return build_cache(arm);
-}
-
 int flexarm_minv_apply(const flexarm_arm *arm, const double *u, const double *v, double *out)
 {
     const flexarm_model *md = arm->model;
     const double s = md->rank_one_coeff(&arm->params, u);
-    if (arm->minv_method == FLEXARM_MINV_DENSE) return md->minv_apply_dense(arm, s, arm->params.m, v, out);
-    return md->minv_apply(arm, s, arm->params.m, v, out);
+    const int status = arm->minv_method == FLEXARM_MINV_DENSE ? md->minv_apply_dense(arm, s, arm->params.m, v, out)
+                                                             : md->minv_apply(arm, s, arm->params.m, v, out);
+    if (status != FLEXARM_OK) return status;
+    return all_finite(md->n, out) ? FLEXARM_OK : FLEXARM_ERR_NONFINITE;
 }
 
 int flexarm_accel(const flexarm_arm *arm, const double *u, const double *ud, double tau, double *udd)
@@ -229,18 +233,22 @@ int flexarm_state_derivative(const flexarm_arm *arm, const double *x, double tau
     return arm->model->state_derivative(arm, x, tau, xdot);
 }
 
-int flexarm_rk4_step(flexarm_arm *arm, const double *x, double tau, double dt, double *x_out)
+int flexarm_rk4_step_law(const flexarm_arm *arm, const double *x, double tau, flexarm_stage_law law, void *ctx,
+                         double dt, double *x_out, double *work)
 {
     const flexarm_model *md = arm->model;
     const int nx = md->nx;
-    double *k1 = arm->work, *k2 = k1 + nx, *k3 = k2 + nx, *k4 = k3 + nx, *xs = k4 + nx;
+    double *k1 = work, *k2 = k1 + nx, *k3 = k2 + nx, *k4 = k3 + nx, *xs = k4 + nx;
     int status;
     if ((status = md->state_derivative(arm, x, tau, k1)) != FLEXARM_OK) return status;
     for (int i = 0; i < nx; ++i) xs[i] = x[i] + 0.5 * dt * k1[i];
+    if (law && (status = law(ctx, xs, &tau)) != FLEXARM_OK) return status;
     if ((status = md->state_derivative(arm, xs, tau, k2)) != FLEXARM_OK) return status;
     for (int i = 0; i < nx; ++i) xs[i] = x[i] + 0.5 * dt * k2[i];
+    if (law && (status = law(ctx, xs, &tau)) != FLEXARM_OK) return status;
     if ((status = md->state_derivative(arm, xs, tau, k3)) != FLEXARM_OK) return status;
     for (int i = 0; i < nx; ++i) xs[i] = x[i] + dt * k3[i];
+    if (law && (status = law(ctx, xs, &tau)) != FLEXARM_OK) return status;
     if ((status = md->state_derivative(arm, xs, tau, k4)) != FLEXARM_OK) return status;
     const double h6 = dt / 6.0;
     int finite = 1;
@@ -251,13 +259,19 @@ int flexarm_rk4_step(flexarm_arm *arm, const double *x, double tau, double dt, d
     return finite ? FLEXARM_OK : FLEXARM_ERR_NONFINITE;
 }
 
+int flexarm_rk4_step(const flexarm_arm *arm, const double *x, double tau, double dt, double *x_out, double *work)
+{
+    return flexarm_rk4_step_law(arm, x, tau, NULL, NULL, dt, x_out, work);
+}
+
 int flexarm_accel_batch(const flexarm_arm *arm, int K, const double *U, const double *UD, const double *tau,
                         double *UDD)
 {
     const int n = arm->model->n;
     int first = FLEXARM_OK;
     for (int k = 0; k < K; ++k) {
-        const int s = arm->model->accel(arm, U + (size_t)k * n, UD + (size_t)k * n, tau[k], UDD + (size_t)k * n);
+        int s = arm->model->accel(arm, U + (size_t)k * n, UD + (size_t)k * n, tau[k], UDD + (size_t)k * n);
+        if (s == FLEXARM_OK && !all_finite(n, UDD + (size_t)k * n)) s = FLEXARM_ERR_NONFINITE;
         if (s != FLEXARM_OK && first == FLEXARM_OK) first = s;
     }
     return first;
@@ -269,7 +283,8 @@ int flexarm_state_derivative_batch(const flexarm_arm *arm, int K, const double *
     const int nx = arm->model->nx;
     int first = FLEXARM_OK;
     for (int k = 0; k < K; ++k) {
-        const int s = arm->model->state_derivative(arm, X + (size_t)k * nx, tau[k], XDOT + (size_t)k * nx);
+        int s = arm->model->state_derivative(arm, X + (size_t)k * nx, tau[k], XDOT + (size_t)k * nx);
+        if (s == FLEXARM_OK && !all_finite(nx, XDOT + (size_t)k * nx)) s = FLEXARM_ERR_NONFINITE;
         if (s != FLEXARM_OK && first == FLEXARM_OK) first = s;
     }
     return first;

@@ -120,21 +120,48 @@ int flexarm_rt_busy_step(void *ctx)
 
 /* ---- setup helpers ----------------------------------------------------------------------------- */
 /* Touches kib KiB of stack below the caller's frame so that the loop's page faults happen here. */
+/* Usable stack of the calling thread below the current frame, in bytes (0 when unknown). */
+static size_t stack_room(void)
+{
+#if defined(__linux__)
+    pthread_attr_t attr;
+    void *addr;
+    size_t size;
+    if (pthread_getattr_np(pthread_self(), &attr) != 0) return 0;
+    const int ok = pthread_attr_getstack(&attr, &addr, &size) == 0;
+    pthread_attr_destroy(&attr);
+    if (!ok) return 0;
+    const unsigned char here = 0;
+    const uintptr_t lo = (uintptr_t)addr, cur = (uintptr_t)&here;
+    return cur > lo ? (size_t)(cur - lo) : 0;
+#else
+    return 0;
+#endif
+}
+
+/* Touch kib KiB of stack, clamped to half of the room the thread really has (a thread with a small stack,
+ * e.g. one started with threading.stack_size(), must not overflow it). */
 static RT_NOINLINE void prefault_stack(int kib)
 {
     size_t n, i;
     if (kib <= 0)
         return;
     n = (size_t)kib * 1024u;
+    const size_t room = stack_room();
+    if (room == 0)
+        n = n < 64u * 1024u ? n : 64u * 1024u; /* unknown: stay modest */
+    else if (n > room / 2)
+        n = room / 2;
+    if (n < 512u)
+        return;
     {
-        unsigned char buf[n]; /* C99 VLA; bounded by FLEXARM_RT_MAX_PREFAULT_KIB */
+        unsigned char buf[n]; /* C99 VLA; bounded above */
         volatile unsigned char *p = buf; /* volatile stores: not optimized away */
         for (i = 0; i < n; i += 512u)
             p[i] = 0;
         p[n - 1] = 0;
     }
 }
-
 static void prefault_buffer(int64_t *buf, int64_t capacity)
 {
     int64_t i;

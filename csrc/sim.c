@@ -5,7 +5,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-int flexarm_sim_init(flexarm_sim *s, flexarm_arm *plant, const flexarm_ctrl *ctrl, const double *map,
+int flexarm_sim_init(flexarm_sim *s, const flexarm_arm *plant, const flexarm_ctrl *ctrl, const double *map,
                      double dt, int substeps, double tau_max, const double *x0)
 {
     if (!s) return FLEXARM_ERR_ARG;
@@ -48,7 +48,7 @@ void flexarm_sim_free(flexarm_sim *s)
     memset(s, 0, sizeof(*s));
 }
 
-int flexarm_sim_observe(const flexarm_sim *s, const double *xp, double *xc)
+static int flexarm_sim_observe(const flexarm_sim *s, const double *xp, double *xc)
 {
     if (!s->ctrl) return FLEXARM_ERR_ARG;
     const int np = s->plant->model->n, nc = s->ctrl->arm->model->n;
@@ -80,7 +80,7 @@ int flexarm_sim_advance(flexarm_sim *s, double tau)
     if (s->substeps == 0) return FLEXARM_ERR_ARG;
     s->tau = saturate(s, tau);
     for (int i = 0; i < s->substeps; ++i) {
-        const int status = flexarm_rk4_step(s->plant, s->x, s->tau, s->dt, s->x);
+        const int status = flexarm_rk4_step(s->plant, s->x, s->tau, s->dt, s->x, s->k);
         if (status != FLEXARM_OK) return status;
         s->t += s->dt;
     }
@@ -88,9 +88,10 @@ int flexarm_sim_advance(flexarm_sim *s, double tau)
     return FLEXARM_OK;
 }
 
-/* law at plant state xp: tau (saturated) */
-static int law(flexarm_sim *s, const double *xp, double *tau)
+/* law at plant state xp: tau (saturated); a flexarm_stage_law for the continuous-control RK4 */
+static int law(void *ctx, const double *xp, double *tau)
 {
+    flexarm_sim *s = (flexarm_sim *)ctx;
     flexarm_sim_observe(s, xp, s->xc);
     const int status = s->ctrl->arm->model->ctrl_step(s->ctrl, s->xc, tau, s->parts);
     if (status != FLEXARM_OK) return status;
@@ -98,38 +99,22 @@ static int law(flexarm_sim *s, const double *xp, double *tau)
     return FLEXARM_OK;
 }
 
+/* continuous control: the law at every RK4 stage; tau and parts of the sample are the first stage's */
 static int continuous_step(flexarm_sim *s)
 {
-    const flexarm_model *md = s->plant->model;
-    const int nx = md->nx;
-    const double dt = s->dt;
-    double *k1 = s->k, *k2 = k1 + nx, *k3 = k2 + nx, *k4 = k3 + nx, *xs = k4 + nx;
     double tau, p0[2];
-    int st;
-    if ((st = law(s, s->x, &tau)) != FLEXARM_OK) return st;
+    int status = law(s, s->x, &tau);
+    if (status != FLEXARM_OK) return status;
     s->tau = tau;
     p0[0] = s->parts[0];
     p0[1] = s->parts[1];
-    if ((st = md->state_derivative(s->plant, s->x, tau, k1)) != FLEXARM_OK) return st;
-    for (int i = 0; i < nx; ++i) xs[i] = s->x[i] + 0.5 * dt * k1[i];
-    if ((st = law(s, xs, &tau)) != FLEXARM_OK) return st;
-    if ((st = md->state_derivative(s->plant, xs, tau, k2)) != FLEXARM_OK) return st;
-    for (int i = 0; i < nx; ++i) xs[i] = s->x[i] + 0.5 * dt * k2[i];
-    if ((st = law(s, xs, &tau)) != FLEXARM_OK) return st;
-    if ((st = md->state_derivative(s->plant, xs, tau, k3)) != FLEXARM_OK) return st;
-    for (int i = 0; i < nx; ++i) xs[i] = s->x[i] + dt * k3[i];
-    if ((st = law(s, xs, &tau)) != FLEXARM_OK) return st;
-    if ((st = md->state_derivative(s->plant, xs, tau, k4)) != FLEXARM_OK) return st;
-    int finite = 1;
-    for (int i = 0; i < nx; ++i) {
-        s->x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-        finite &= isfinite(s->x[i]);
-    }
+    status = flexarm_rk4_step_law(s->plant, s->x, tau, law, s, s->dt, s->x, s->k);
     s->parts[0] = p0[0];
     s->parts[1] = p0[1];
-    s->t += dt;
+    if (status != FLEXARM_OK) return status;
+    s->t += s->dt;
     s->samples++;
-    return finite ? FLEXARM_OK : FLEXARM_ERR_NONFINITE;
+    return FLEXARM_OK;
 }
 
 int flexarm_sim_sample(flexarm_sim *s)
@@ -150,23 +135,32 @@ int flexarm_sim_run(flexarm_sim *s, int64_t n_samples, int64_t record_every, int
     int64_t rec = 0;
     int status = FLEXARM_OK;
     for (int64_t k = 0; k < n_samples; ++k) {
-        const double t = s->t;
         const int take = (k % record_every == 0) && rec < capacity;
         if (take) {
-            T[rec] = t;
+            T[rec] = s->t;
             memcpy(X + rec * nx, s->x, sizeof(double) * (size_t)nx);
         }
         status = flexarm_sim_sample(s);
-        if (take) {
-            TAU[rec] = s->tau;
-            PARTS[2 * rec] = s->parts[0];
-            PARTS[2 * rec + 1] = s->parts[1];
+        if (take) { /* the torque held over this sample; NaN when the sample failed */
+            TAU[rec] = status == FLEXARM_OK ? s->tau : NAN;
+            PARTS[2 * rec] = status == FLEXARM_OK ? s->parts[0] : NAN;
+            PARTS[2 * rec + 1] = status == FLEXARM_OK ? s->parts[1] : NAN;
             rec++;
         }
         if (status != FLEXARM_OK) break;
     }
     if (n_recorded) *n_recorded = rec;
     return status;
+}
+
+/* Store the current state as a row with no torque applied after it (NaN), e.g. the end of the horizon. */
+int flexarm_sim_record_state(const flexarm_sim *s, double *T, double *X, double *TAU, double *PARTS)
+{
+    if (!s) return FLEXARM_ERR_ARG;
+    T[0] = s->t;
+    memcpy(X, s->x, sizeof(double) * (size_t)s->plant->model->nx);
+    TAU[0] = PARTS[0] = PARTS[1] = NAN;
+    return FLEXARM_OK;
 }
 
 int flexarm_sim_rt_step(void *sim)

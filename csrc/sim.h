@@ -10,7 +10,7 @@ extern "C" {
 
 /* Configuration (set at init) and state of one closed-loop run. Not shared between threads. */
 typedef struct flexarm_sim {
-    flexarm_arm *plant;        /* plant model (borrowed), its own N, payload and damping */
+    const flexarm_arm *plant;  /* plant model (borrowed), its own N, payload and damping */
     const flexarm_ctrl *ctrl;  /* the law (borrowed); NULL: torque given by flexarm_sim_advance only */
     double *map;               /* n_c x n_p, row-major: u_ctrl = map u_plant, ud_ctrl = map ud_plant */
     double dt;                 /* s, RK4 step of the plant */
@@ -27,21 +27,21 @@ typedef struct flexarm_sim {
     void *block;               /* owned allocation */
 } flexarm_sim;
 
-int flexarm_sim_init(flexarm_sim *s, flexarm_arm *plant, const flexarm_ctrl *ctrl, const double *map,
+int flexarm_sim_init(flexarm_sim *s, const flexarm_arm *plant, const flexarm_ctrl *ctrl, const double *map,
                      double dt, int substeps, double tau_max, const double *x0);
 void flexarm_sim_free(flexarm_sim *s);
-/* Controller state from the plant state through the map: xc = [map u, map ud]. */
-int flexarm_sim_observe(const flexarm_sim *s, const double *x_plant, double *x_ctrl);
 /* One sample with the given torque held (saturated): substeps RK4 steps. */
 int flexarm_sim_advance(flexarm_sim *s, double tau);
 /* One sample under the law: read the state, compute tau, hold it (or continuous control). */
 int flexarm_sim_sample(flexarm_sim *s);
 /* n_samples samples; every record_every-th sample start is stored (t, x, tau, parts), starting with the first.
  * Arrays hold capacity rows; *n_recorded counts rows written. Returns the first non-OK status (the run stops
- * there; the rows so far are valid). */
+ * there; the rows so far are valid, the failed sample's torque is NaN). */
 int flexarm_sim_run(flexarm_sim *s, int64_t n_samples, int64_t record_every, int64_t capacity, double *T,
                     double *X, double *TAU, double *PARTS, int64_t *n_recorded);
 
+/* The current state as one row (T, X: nx, TAU and PARTS: NaN, no torque applied after it). */
+int flexarm_sim_record_state(const flexarm_sim *s, double *T, double *X, double *TAU, double *PARTS);
 /* flexarm_sim_sample with a void * context: the step of the real-time loop (csrc/rt.h). */
 int flexarm_sim_rt_step(void *sim);
 

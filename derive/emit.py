@@ -160,9 +160,10 @@ int {pre}ctrl_step(const flexarm_ctrl *c, const double *x, double *tau, double *
     /* one prepared update serves M^-1 f1 and M^-1 e1; M0 is the model at rest (s = 0) under m_nominal */
     const flexarm_k_upd um = flexarm_k_update_prep(k, s, arm->params.m);
     const flexarm_k_upd u0 = flexarm_k_update_prep(k, 0.0, c->m_nominal);
-    int status = flexarm_k_minv_prepped(arm, {N}, 0, &um, f1, h1);
+    const int dense = arm->minv_method == FLEXARM_MINV_DENSE;
+    int status = flexarm_k_minv_prepped(arm, {N}, dense, &um, f1, h1);
     if (status != FLEXARM_OK) return status;
-    status = flexarm_k_minv_prepped(arm, {N}, 0, &u0, f0, h0);
+    status = flexarm_k_minv_prepped(arm, {N}, dense, &u0, f0, h0);
     if (status != FLEXARM_OK) return status;
     /* M^-1 e1 = (1 - a) w1 - b w2 and M0^-1 e1 = (1 - a0) w1 - b0 w2, since M_bar_0^-1 e1 = w1 */
     double a, b, a0, b0;

@@ -324,21 +324,10 @@ def bench_plant(N, repeats, cfg, rng, log=_log_default, numpy_baseline=True):
 
 
 def _make_sim(plant, ctrl, x0):
-    """A flexarm_sim for the seed's zero-order hold (as flexarm.sim.simulate builds it); free it with
-    flexarm_sim_free. It borrows plant and ctrl."""
-    from .sim import state_map
-    ffi, lib = plant._ffi, plant._lib
-    if ctrl._lib is not lib:
-        ctrl_ptr = ffi.cast("flexarm_ctrl *", ctrl._ffi.cast("uintptr_t", ctrl._ctrl))
-    else:
-        ctrl_ptr = ctrl._ctrl
-    Tmap = np.ascontiguousarray(state_map(plant, ctrl.model))
+    """The seed's zero-order-hold loop as flexarm.sim.simulate builds it: (ClosedLoop, substeps)."""
+    from .sim import ClosedLoop
     substeps = int(round(SEED_SCENARIO["control_period_s"] / SEED_SCENARIO["dt_s"]))
-    sim = ffi.new("flexarm_sim *")
-    _compile.check("flexarm_sim_init", lib.flexarm_sim_init(sim, plant._arm, ctrl_ptr, _ptr(ffi, Tmap),
-                                                            SEED_SCENARIO["dt_s"], substeps, 0.0,
-                                                            _ptr(ffi, np.ascontiguousarray(x0))))
-    return sim, substeps
+    return ClosedLoop(plant, ctrl, SEED_SCENARIO["dt_s"], substeps, x0=x0), substeps
 
 
 def bench_closed_loop(repeats, cfg, log=_log_default):
@@ -352,7 +341,8 @@ def bench_closed_loop(repeats, cfg, log=_log_default):
     ctrl = NonlinearController(Arm(sc["ctrl_N"], p), theta_ref=sc["theta_ref_rad"])
     ffi, lib = plant._ffi, plant._lib
     x0 = np.zeros(plant.nx)
-    sim, substeps = _make_sim(plant, ctrl, x0)
+    loop, substeps = _make_sim(plant, ctrl, x0)
+    sim = loop.sim
     K = cfg["states"]
     X = _trajectory_states(plant, ctrl, K, t_final=sc["t_final_s"])
     n_samples = int(round(sc["t_final_s"] / sc["control_period_s"]))
@@ -365,7 +355,7 @@ def bench_closed_loop(repeats, cfg, log=_log_default):
                              f"(status {status})")
         theta_end = float(sim.x[0])
     finally:
-        lib.flexarm_sim_free(sim)
+        loop._finalizer()
     wall = runs * 1e-9
     rt = sc["t_final_s"] / wall
     sim_walls = []

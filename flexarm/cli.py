@@ -79,11 +79,16 @@ def build_parser():
 def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)
+    from ._compile import KernelError
+    from .sim import SimulationError
     try:
         return args.func(args)
     except (ValueError, TypeError) as exc:
         print(f"flexarm {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except (SimulationError, KernelError) as exc:
+        print(f"flexarm {args.command}: failed: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"flexarm {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -102,6 +102,19 @@ def figure3_curve(a_values):
         a_values.shape)
 
 
+def _real(name, value):
+    if isinstance(value, bool) or np.ndim(value) != 0:
+        raise TypeError(f"{name} must be a real number, got {type(value).__name__}")
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a real number, got {type(value).__name__}") from None
+
+
+def _rebuild_controller(model, theta_ref, Q, R, eps, nominal_payload, F):
+    return NonlinearController(model, theta_ref, Q=Q, R=R, eps=eps, nominal_payload=nominal_payload, F=F)
+
+
 class NonlinearController:
     """The paper's law (24)/(26): tau = F e + p_eps(e), e = X - X_ref, evaluated by compiled C.
 
@@ -135,39 +148,44 @@ class NonlinearController:
     def __init__(self, model, theta_ref, Q=None, R=1.0, eps=0.01, nominal_payload=None, F=None):
         if not isinstance(model, Arm):
             raise TypeError(f"model must be a flexarm.Arm, got {type(model).__name__}")
+        theta_ref = _real("theta_ref", theta_ref)
         if not np.isfinite(theta_ref):
             raise ValueError(f"theta_ref must be finite, got {theta_ref}")
+        eps = _real("eps", eps)
         if not (np.isfinite(eps) and eps > 0):
             raise ValueError(f"eps must be a finite number > 0, got {eps}")
-        if np.ndim(R) == 0 and not (np.isfinite(R) and R > 0):
+        if np.ndim(R) == 0 and not (np.isfinite(_real("R", R)) and R > 0):
             raise ValueError(f"R must be a finite number > 0, got {R}")
-        m0 = model.params.m if nominal_payload is None else nominal_payload
-        if isinstance(m0, bool) or not np.isfinite(m0) or m0 < 0:
+        m0 = model.params.m if nominal_payload is None else _real("nominal_payload", nominal_payload)
+        if not np.isfinite(m0) or m0 < 0:
             raise ValueError(f"nominal_payload must be a finite number >= 0 kg, got {m0}")
-        self.model = model
-        self.theta_ref = float(theta_ref)
-        self.eps = float(eps)
-        self.nominal_payload = float(m0)
-        self.nominal_model = model if m0 == model.params.m else model.with_params(m=float(m0))
-        self.A0, self.B0 = self.nominal_model.linearize()
+        # the C controller borrows model's C arm: these private references keep it alive
+        self._model = model
+        self._theta_ref = float(theta_ref)
+        self._eps = float(eps)
+        self._nominal_payload = float(m0)
+        self._nominal_model = model if m0 == model.params.m else model.with_params(m=float(m0))
+        self.A0, self.B0 = self._nominal_model.linearize()
         nx = model.nx
         A0, B0, self.Q, Rm = _weights(self.A0, self.B0, Q, R)
         self.R = float(Rm[0, 0])
         if F is None:
-            Fm, self.P = riccati_design(A0, B0, self.Q, Rm)
+            Fm, self._P = riccati_design(A0, B0, self.Q, Rm)
         else:
             F = np.asarray(F, dtype=float).reshape(1, -1)
             if F.shape != (1, nx):
                 raise ValueError(f"F must have shape ({nx},), got {np.shape(F)}")
-            Fm, self.P = lyapunov_design(A0, B0, F, self.Q)
-        self.F = Fm.reshape(nx)
+            Fm, self._P = lyapunov_design(A0, B0, F, self.Q)
+        self._F = Fm.reshape(nx).copy()
+        self._F.setflags(write=False)
+        self._P.setflags(write=False)
         self.closed_loop_poles = np.linalg.eigvals(A0 + B0 @ Fm)
         if self.closed_loop_poles.real.max() >= 0:
             raise ValueError("A0 + B0 F is not asymptotically stable")
         self.M_star = float(np.linalg.eigvalsh(self.Q).min() / (2.0 * np.linalg.eigvalsh(self.P).max()))
         ffi, lib = model._ffi, model._lib
         self._ffi, self._lib = ffi, lib
-        self._Fc = np.ascontiguousarray(self.F)
+        self._Fc = np.ascontiguousarray(self._F)
         self._Pc = np.ascontiguousarray(self.P)
         self._ctrl = ffi.new("flexarm_ctrl *")
         _compile.check("flexarm_ctrl_init", lib.flexarm_ctrl_init(
@@ -178,6 +196,19 @@ class NonlinearController:
     def __repr__(self):
         return (f"NonlinearController(model=Arm(N={self.model.N}, m={self.model.params.m}), "
                 f"theta_ref={self.theta_ref}, R={self.R}, eps={self.eps}, nominal_payload={self.nominal_payload})")
+
+    # read-only: the C step copied them at construction; a different design is a new controller
+    model = property(lambda self: self._model, doc="The controller's own model (Arm).")
+    nominal_model = property(lambda self: self._nominal_model, doc="The model at rest under m0 (Arm).")
+    F = property(lambda self: self._F, doc="Linear gain, shape (nx,), read-only.")
+    P = property(lambda self: self._P, doc="Lyapunov matrix of (22), shape (nx, nx), read-only.")
+    theta_ref = property(lambda self: self._theta_ref, doc="Reference hub angle [rad].")
+    eps = property(lambda self: self._eps, doc="The eps of (26).")
+    nominal_payload = property(lambda self: self._nominal_payload, doc="m0 [kg].")
+
+    def __reduce__(self):
+        return (_rebuild_controller, (self._model, self._theta_ref, self.Q, self.R, self._eps,
+                                      self._nominal_payload, self._F))
 
     @property
     def nx(self):

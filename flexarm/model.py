@@ -113,11 +113,9 @@ class Arm:
             raise TypeError(f"params must be an ArmParams, got {type(params).__name__}")
         if not isinstance(minv, str) or minv not in _MINV:
             raise ValueError(f"minv must be one of {sorted(_MINV)}, got {minv!r}")
-        self.N = int(N)
-        self.n = 2 * self.N + 1
-        self.nx = 2 * self.n
-        self.params = params
-        self.minv = minv
+        self._N = int(N)
+        self._params = params
+        self._minv = minv
         self._ffi, self._lib = _compile.load(self.N)
         self._model = self._lib.flexarm_model_get(self.N)
         self._arm = self._ffi.new("flexarm_arm *")
@@ -128,8 +126,18 @@ class Arm:
         self._p = self._ffi.addressof(self._arm, "params")
         self._K = None
 
+    # read-only: the C cache was built from these; a new parameter set is a new Arm (see with_params)
+    N = property(lambda self: self._N, doc="Number of elements.")
+    n = property(lambda self: 2 * self._N + 1, doc="Generalized coordinates, 2N+1.")
+    nx = property(lambda self: 4 * self._N + 2, doc="State size, 2n.")
+    params = property(lambda self: self._params, doc="The ArmParams the kernels were built for.")
+    minv = property(lambda self: self._minv, doc="'banded' or 'dense'.")
+
     def __repr__(self):
         return f"Arm(N={self.N}, params={self.params!r}, minv={self.minv!r})"
+
+    def __reduce__(self):  # copy, deepcopy and pickle rebuild the C side instead of sharing it
+        return (Arm, (self.N, self.params, self.minv))
 
     # -- helpers --------------------------------------------------------------------------------------------
     def _ptr(self, a):
@@ -234,8 +242,9 @@ class Arm:
         if not np.isfinite(tau):
             raise ValueError(f"tau must be finite, got {tau}")
         out = self._out(self.nx)
+        work = self._out(5 * self.nx)
         _compile.check("rk4_step", self._lib.flexarm_rk4_step(self._arm, self._ptr(x), float(tau), float(dt),
-                                                              self._ptr(out)))
+                                                              self._ptr(out), self._ptr(work)))
         return out
 
     # -- energy and outputs ------------------------------------------------------------------------------------

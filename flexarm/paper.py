@@ -92,6 +92,10 @@ def run_paper(out_dir, horizon=None, control_period=None, dt=None, plots=True, l
     horizon = CHOICES["horizon_s"] if horizon is None else float(horizon)
     control_period = CHOICES["control_period_s"] if control_period is None else float(control_period)
     dt = CHOICES["dt_s"] if dt is None else float(dt)
+    omega_max = Arm(PLANT_N, ArmParams.paper()).natural_frequencies()[-1]
+    if omega_max * dt > 2.5:  # classic RK4 is stable on the imaginary axis up to |lambda dt| = 2.83
+        raise ValueError(f"dt = {dt:g} s is too long for classic RK4 on the N={PLANT_N} plant: its fastest mode "
+                         f"({omega_max:.0f} rad/s) needs dt < {2.5 / omega_max:.3g} s")
     t0 = time.perf_counter()
     runs, cases = {}, {}
     for case in CASES:
@@ -117,7 +121,7 @@ def run_paper(out_dir, horizon=None, control_period=None, dt=None, plots=True, l
             "max_tip_deflection_error_m": float(np.max(np.abs(u.tip_deflection - k.tip_deflection))),
         }
     stability = _stability(control_period, horizon, dt, log)
-    dt_check = _dt_check(horizon, control_period, dt, runs["known_m0.1"])
+    dt_check = _dt_check(horizon, control_period, dt, runs["known_m0.1"], damping)
     summary = {
         "schema": "flexarm.paper/1",
         "setup": dict(plant_N=PLANT_N, controller_N=CTRL_N, L_m=1.0, Ih_kg_m2=0.05, EI_N_m2=2.0, rho_kg_m=0.1,
@@ -191,8 +195,8 @@ def _stability(control_period, horizon, dt, log):
     return out
 
 
-def _dt_check(horizon, control_period, dt, res):
-    plant, ctrl = build_case(CASES[0])
+def _dt_check(horizon, control_period, dt, res, damping):
+    plant, ctrl = build_case(CASES[0], damping=damping)
     fine = simulate(plant, ctrl, horizon, control_period=control_period, dt=dt / 2, progress=False)
     n = min(len(fine.t), len(res.t))
     return {"dt_half_s": dt / 2, "max_tip_position_change_m": float(np.max(np.abs(fine.tip_position[:n] -

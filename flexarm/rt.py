@@ -4,7 +4,6 @@ import dataclasses
 import json
 import math
 import sys
-import weakref
 
 import numpy as np
 
@@ -13,7 +12,7 @@ from .control import NonlinearController
 from .model import Arm
 from .params import ArmParams
 from .rt_report import format_report, histogram_png, run_loop, to_json_dict
-from .sim import state_map
+from .sim import ClosedLoop
 
 
 def run(rate_hz=1000.0, duration_s=2.0, plant_N=6, ctrl_N=2, payload=0.1, nominal_payload=None,
@@ -21,7 +20,9 @@ def run(rate_hz=1000.0, duration_s=2.0, plant_N=6, ctrl_N=2, payload=0.1, nomina
     """Run the periodic control loop in C against a simulated plant and return its statistics.
 
     Each period: read the plant state, compute the controller step, apply the torque and advance the plant
-    by one period (RK4 substeps of at most ``max_dt``), then sleep to the next absolute deadline.
+    by one period (RK4 substeps of at most ``max_dt``), then sleep to the next absolute deadline. Periods
+    skipped after an overrun are not simulated, so the simulated time then lags the wall clock
+    (``extra["simulated_behind_schedule_s"]``).
 
     Parameters
     ----------
@@ -61,29 +62,16 @@ def run(rate_hz=1000.0, duration_s=2.0, plant_N=6, ctrl_N=2, payload=0.1, nomina
     plant = Arm(plant_N, ArmParams.paper(m=payload))
     model = Arm(ctrl_N, ArmParams.paper(m=m0))
     ctrl = NonlinearController(model, theta_ref, nominal_payload=m0)
-    ffi, lib = plant._ffi, plant._lib
-    if model._ffi is not ffi:
-        ctrl_ptr = ffi.cast("flexarm_ctrl *", model._ffi.cast("uintptr_t", ctrl._ctrl))
-    else:
-        ctrl_ptr = ctrl._ctrl
-    T = np.ascontiguousarray(state_map(plant, model))
-    x0 = np.zeros(plant.nx)
-    sim = ffi.new("flexarm_sim *")
-    _compile.check("flexarm_sim_init", lib.flexarm_sim_init(
-        sim, plant._arm, ctrl_ptr, ffi.from_buffer("double[]", T), dt, substeps, 0.0,
-        ffi.from_buffer("double[]", x0)))
-    fin = weakref.finalize(sim, lib.flexarm_sim_free, sim)
-    try:
-        stats = run_loop(ffi, lib, "flexarm_sim_rt_step", ffi.cast("void *", sim), n_periods=n_periods,
-                         rate_hz=rate_hz, try_mlockall=try_mlockall, try_fifo=try_fifo,
-                         fifo_priority=fifo_priority)
-        x = np.frombuffer(ffi.buffer(sim.x, plant.nx * 8), dtype=float).copy()
-        t_sim = float(sim.t)
-    finally:
-        fin()
+    loop = ClosedLoop(plant, ctrl, dt, substeps)
+    ffi, lib = loop.ffi, loop.lib
+    stats = run_loop(ffi, lib, "flexarm_sim_rt_step", ffi.cast("void *", loop.sim), n_periods=n_periods,
+                     rate_hz=rate_hz, try_mlockall=try_mlockall, try_fifo=try_fifo, fifo_priority=fifo_priority)
+    x, t_sim = loop.state(), loop.t
     tip_err = plant.tip_position(x[:plant.n]) - plant.params.L * theta_ref
+    # the plant advances one period per executed period: skipped (overrun) periods are not simulated
     extra = dict(plant_N=plant_N, ctrl_N=ctrl_N, payload_kg=payload, nominal_payload_kg=m0,
-                 theta_ref_rad=theta_ref, rk4_substeps=substeps, rk4_dt_s=dt, simulated_time_s=t_sim)
+                 theta_ref_rad=theta_ref, rk4_substeps=substeps, rk4_dt_s=dt, simulated_time_s=t_sim,
+                 simulated_behind_schedule_s=n_periods * period - t_sim if stats.status == 0 else None)
     return dataclasses.replace(stats, final_tip_error_m=float(tip_err),
                                final_theta_error_rad=float(x[0] - theta_ref), extra=extra)
 

@@ -30,7 +30,8 @@ class Result:
     ----------
     t : ndarray (K,), s
     x : ndarray (K, 2n_p), plant states [u, ud]
-    tau : ndarray (K,), N m, torque held over [t_k, t_k + control_period)
+    tau : ndarray (K,), N m, torque held over [t_k, t_k + control_period); NaN on the last row (the state at
+        the end of the horizon, after which no torque is applied) and on a failed sample
     tau_linear, tau_nonlinear : ndarray (K,), N m, the parts F e and p_eps of the law (NaN for a callable)
     tip_position : ndarray (K,), m, L theta + y_tip
     tip_deflection : ndarray (K,), m
@@ -107,6 +108,53 @@ def state_map(plant, model):
     return T
 
 
+class ClosedLoop:
+    """A closed loop in C (flexarm_sim): plant, controller (or none: torque given per sample) and state map.
+
+    Holds references to everything the C object borrows (the plant, the controller and its model, the map),
+    so it stays valid as long as this object lives; it is freed with it.
+
+    Parameters
+    ----------
+    plant : Arm
+    controller : NonlinearController or None
+    dt : float
+        RK4 step [s].
+    substeps : int
+        RK4 steps per sample (zero-order hold); 0 for continuous control (controller required).
+    tau_max : float or None
+        Saturation [N m].
+    x0 : ndarray (2 n_p,) or None
+    """
+
+    def __init__(self, plant, controller, dt, substeps, tau_max=None, x0=None):
+        self.plant, self.controller = plant, controller
+        ffi, lib = plant._ffi, plant._lib
+        self.ffi, self.lib = ffi, lib
+        if controller is not None:
+            ptr = controller._ctrl
+            if controller._ffi is not ffi:  # kernels of another N live in another compiled module
+                ptr = ffi.cast("flexarm_ctrl *", controller._ffi.cast("uintptr_t", ptr))
+            self._map = np.ascontiguousarray(state_map(plant, controller.model))
+        else:
+            ptr, self._map = ffi.NULL, np.zeros(1)
+        self._x0 = np.zeros(plant.nx) if x0 is None else np.ascontiguousarray(x0, dtype=float)
+        self.sim = ffi.new("flexarm_sim *")
+        _compile.check("flexarm_sim_init", lib.flexarm_sim_init(
+            self.sim, plant._arm, ptr, ffi.from_buffer("double[]", self._map), float(dt), int(substeps),
+            float(tau_max) if tau_max is not None else 0.0, ffi.from_buffer("double[]", self._x0)))
+        self._finalizer = weakref.finalize(self, lib.flexarm_sim_free, self.sim)
+
+    @property
+    def t(self):
+        """Time of the current state [s]."""
+        return float(self.sim.t)
+
+    def state(self):
+        """Copy of the current plant state, shape (2 n_p,)."""
+        return np.frombuffer(self.ffi.buffer(self.sim.x, self.plant.nx * 8), dtype=float).copy()
+
+
 def _whole_ratio(name, big, small):
     r = big / small
     k = round(r)
@@ -166,7 +214,8 @@ def simulate(plant, controller, t_final, control_period=1e-3, dt=1e-4, x0=None, 
     if not native and not callable(controller):
         raise TypeError("controller must be a NonlinearController or a callable controller(t, x_plant) -> tau")
     for name, v in (("t_final", t_final), ("dt", dt)):
-        if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not np.isfinite(v) or v <= 0:
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not np.isfinite(v) \
+                or v <= 0:
             raise ValueError(f"{name} must be a finite number > 0 s, got {v!r}")
     continuous = control_period is None
     if continuous and not native:
@@ -186,21 +235,9 @@ def simulate(plant, controller, t_final, control_period=1e-3, dt=1e-4, x0=None, 
         record_every = 1 if not continuous else max(1, int(round(1e-3 / dt)))
     if isinstance(record_every, bool) or not isinstance(record_every, (int, np.integer)) or record_every < 1:
         raise ValueError(f"record_every must be an integer >= 1, got {record_every!r}")
-    if native:
-        if controller.model._lib is not plant._lib and controller.model._ffi is not plant._ffi:
-            ctrl_ptr = plant._ffi.cast("flexarm_ctrl *", controller._ffi.cast("uintptr_t", controller._ctrl))
-        else:
-            ctrl_ptr = controller._ctrl
-        T = np.ascontiguousarray(state_map(plant, controller.model))
-    else:
-        ctrl_ptr, T = plant._ffi.NULL, np.zeros(1)
-    ffi, lib = plant._ffi, plant._lib
-    sim = ffi.new("flexarm_sim *")
+    loop = ClosedLoop(plant, controller if native else None, dt, substeps, tau_max, x0)
+    ffi, lib, sim = loop.ffi, loop.lib, loop.sim
     buf = ffi.from_buffer
-    _compile.check("flexarm_sim_init", lib.flexarm_sim_init(
-        sim, plant._arm, ctrl_ptr, buf("double[]", T), float(dt), substeps,
-        float(tau_max) if tau_max is not None else 0.0, buf("double[]", x0)))
-    fin = weakref.finalize(sim, lib.flexarm_sim_free, sim)
     cap = (n_samples + record_every - 1) // record_every + 1
     Tt = np.full(cap, np.nan)
     X = np.full((cap, plant.nx), np.nan)
@@ -212,21 +249,20 @@ def simulate(plant, controller, t_final, control_period=1e-3, dt=1e-4, x0=None, 
     t_wall = time.perf_counter()
     stream = sys.stderr
     show = progress
+    chunk = 200 * record_every  # samples per C call between progress updates (a multiple of record_every)
     try:
         if native:
             done = 0
-            chunk = max(record_every, int(200 * record_every))
             nr = ffi.new("int64_t *")
             while done < n_samples:
                 k = min(chunk, n_samples - done)
-                k = ((k + record_every - 1) // record_every) * record_every if done + k < n_samples else k
                 status = lib.flexarm_sim_run(sim, k, record_every, cap - nrec, buf("double[]", Tt[nrec:]),
                                              buf("double[]", X[nrec:]), buf("double[]", TAU[nrec:]),
                                              buf("double[]", PARTS[nrec:]), nr)
                 nrec += nr[0]
                 done += k
                 if status != 0:
-                    failed_at = sim.t
+                    failed_at = loop.t
                     break
                 if show is None and time.perf_counter() - t_wall > 2.0:
                     show = True
@@ -234,40 +270,34 @@ def simulate(plant, controller, t_final, control_period=1e-3, dt=1e-4, x0=None, 
                     _progress(done / n_samples, t_wall, stream)
         else:
             for k in range(n_samples):
-                t = sim.t
-                xk = np.frombuffer(ffi.buffer(sim.x, plant.nx * 8), dtype=float).copy()
-                tau = float(controller(t, xk))
+                t, xk = loop.t, loop.state()
                 take = k % record_every == 0
                 if take:
                     Tt[nrec], X[nrec] = t, xk
-                    TAU[nrec] = min(max(tau, -tau_max), tau_max) if tau_max else tau
+                try:
+                    tau = float(controller(t, xk))
+                except (TypeError, ValueError) as exc:
+                    raise TypeError(f"controller(t, x) must return a real number (the torque in N m): {exc}")
+                status = lib.flexarm_sim_advance(sim, tau) if np.isfinite(tau) else -3
+                if take:
+                    TAU[nrec] = sim.tau if status == 0 else np.nan  # the torque actually held (saturated)
                     nrec += 1
-                if not np.isfinite(tau):
-                    status, failed_at = -3, t
-                    break
-                status = lib.flexarm_sim_advance(sim, tau)
                 if status != 0:
-                    failed_at = sim.t
+                    failed_at = t if not np.isfinite(tau) else loop.t
                     break
                 if show is None and time.perf_counter() - t_wall > 2.0:
                     show = True
                 if show and k % 100 == 0:
                     _progress((k + 1) / n_samples, t_wall, stream)
-        # final state as the last row, when it was not recorded as a sample start
-        if status == 0 and nrec < cap and (n_samples % record_every == 0):
-            Tt[nrec] = sim.t
-            X[nrec] = np.frombuffer(ffi.buffer(sim.x, plant.nx * 8), dtype=float)
+        if status == 0:  # the state at the end of the horizon, with no torque applied after it
+            lib.flexarm_sim_record_state(sim, buf("double[]", Tt[nrec:]), buf("double[]", X[nrec:]),
+                                         buf("double[]", TAU[nrec:]), buf("double[]", PARTS[nrec:]))
             nrec += 1
     finally:
         if show:
             stream.write("\n")
         wall = time.perf_counter() - t_wall
-        fin()
     Tt, X, TAU, PARTS = Tt[:nrec], X[:nrec], TAU[:nrec], PARTS[:nrec]
-    if native and nrec and np.isnan(TAU[-1]):
-        TAU[-1], PARTS[-1] = TAU[-2] if nrec > 1 else np.nan, PARTS[-2] if nrec > 1 else np.nan
-    elif not native and nrec and np.isnan(TAU[-1]) and nrec > 1:
-        TAU[-1] = TAU[-2]
     params = dict(plant_N=plant.N, plant=plant.params.__dict__.copy(), t_final=float(t_final), dt=float(dt),
                   control_period=None if continuous else float(period), integrator="classic RK4, fixed step",
                   hold="continuous (law at every RK4 stage)" if continuous else "zero-order hold",

@@ -237,22 +237,23 @@ def test_saturation(loop):
     x0[plant.n] = 0.2 * ctrl.F[0] / ctrl.F[ctrl.model.n]      # F e = 0 at the start
     free = simulate(plant, ctrl, 0.3, x0=x0)
     law = free.tau_linear + free.tau_nonlinear
-    tau_max = 0.6 * np.abs(free.tau).max()
-    first = int(np.argmax(np.abs(free.tau) > tau_max))
+    assert np.isnan(free.tau[-1]) and np.all(np.isfinite(free.tau[:-1]))  # no torque after the horizon
+    tau_max = 0.6 * np.nanmax(np.abs(free.tau))
+    first = int(np.argmax(np.abs(free.tau[:-1]) > tau_max))
     assert first > 5
     sat = simulate(plant, ctrl, 0.3, x0=x0, tau_max=tau_max)
-    assert np.abs(sat.tau).max() <= tau_max
+    assert np.nanmax(np.abs(sat.tau)) <= tau_max
     np.testing.assert_array_equal(sat.x[: first + 1], free.x[: first + 1])
     np.testing.assert_array_equal(sat.tau[:first], free.tau[:first])
     assert sat.tau[first] == math.copysign(tau_max, law[first])
     # the parts are the unsaturated law; the held torque is its clip
     law_sat = sat.tau_linear + sat.tau_nonlinear
     np.testing.assert_allclose(sat.tau[:-1], np.clip(law_sat[:-1], -tau_max, tau_max), rtol=1e-12, atol=0)
-    assert np.abs(law_sat).max() > tau_max
+    assert np.nanmax(np.abs(law_sat)) > tau_max
     assert sat.params["tau_max"] == tau_max
     # a tiny limit saturates from the first sample on
     tiny = simulate(plant, ctrl, 0.01, tau_max=1e-3)
-    assert np.all(np.abs(tiny.tau) == 1e-3)
+    assert np.all(np.abs(tiny.tau[:-1]) == 1e-3)
 
 
 def test_python_controller_same_as_native(loop):
@@ -281,7 +282,7 @@ def test_native_loop_across_kernel_libraries(Np, Nc):
     py = simulate(plant, lambda t, x: ctrl.torque(Tx @ x), 0.05)
     # same law and integrator; only the summation order of the state map differs
     np.testing.assert_allclose(native.x, py.x, rtol=0, atol=1e-10 * np.abs(py.x).max())
-    np.testing.assert_allclose(native.tau, py.tau, rtol=0, atol=1e-10 * np.abs(py.tau).max())
+    np.testing.assert_allclose(native.tau, py.tau, rtol=0, atol=1e-10 * np.nanmax(np.abs(py.tau)))
 
 
 def test_python_pd_controller(loop):
@@ -309,18 +310,20 @@ def test_record_every_thins_rows(loop):
     assert full.t.shape == (501,)
     for k in (2, 3, 5):
         thin = simulate(plant, ctrl, 0.5, record_every=k)
-        idx = np.arange(0, 501, k)
-        if 500 % k:                                       # the final state is a row only on the grid
-            assert thin.t.shape == (len(idx),)
-        np.testing.assert_allclose(thin.t[: len(idx)], full.t[idx], rtol=0, atol=1e-12)
-        np.testing.assert_array_equal(thin.x[: len(idx)], full.x[idx])
-        np.testing.assert_array_equal(thin.tau[: len(idx) - (500 % k == 0)], full.tau[idx][: len(idx) - (500 % k == 0)])
+        idx = np.arange(0, 500, k)                        # sample starts on the grid, then the final state
+        assert thin.t.shape == (len(idx) + 1,)
+        np.testing.assert_allclose(thin.t[:-1], full.t[idx], rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(thin.x[:-1], full.x[idx])
+        np.testing.assert_array_equal(thin.tau[:-1], full.tau[idx])
+        np.testing.assert_array_equal(thin.x[-1], full.x[-1])
+        assert np.isnan(thin.tau[-1])
         assert thin.params["record_every"] == k
     # long thinned run across several chunks (chunk = 200 * record_every samples)
     long_full = simulate(plant, ctrl, 1.3)
     long_thin = simulate(plant, ctrl, 1.3, record_every=3)
-    idx = np.arange(0, 1301, 3)
-    np.testing.assert_array_equal(long_thin.x, long_full.x[idx])
+    idx = np.arange(0, 1300, 3)
+    np.testing.assert_array_equal(long_thin.x[:-1], long_full.x[idx])
+    np.testing.assert_array_equal(long_thin.x[-1], long_full.x[-1])
 
 
 def test_result_save_and_plot(loop, tmp_path):
