@@ -30,8 +30,8 @@ test: install
 
 # `make generate` regenerates every committed N; `make generate N=6` only N = 6.
 generate: $(PY)
-	$(PY) -m derive --out generated $(if $(N),--N $(N),) || \
-	  { $(PY) -m pip install 'sympy==1.14.0' && $(PY) -m derive --out generated $(if $(N),--N $(N),); }
+	@$(PY) -m pip install -q 'sympy==1.14.0'
+	$(PY) -m derive --out generated $(if $(N),--N $(N),)
 
 bench: install
 	$(PY) -m flexarm bench --json $(OUT)/bench.json

@@ -22,6 +22,9 @@
  * displacement and rotation) where they pay. Measured with `flexarm bench`; see README. */
 
 /* Two-lane vectors (GCC/Clang vector extension): one node's (displacement, rotation) pair. */
+#if !defined(__GNUC__)
+#error "flexarm's kernels use the GCC/Clang vector extension (vector_size); build with gcc or clang"
+#endif
 typedef double flexarm_v2 __attribute__((vector_size(16)));
 
 static inline flexarm_v2 flexarm_v2_load(const double *p)

@@ -49,7 +49,8 @@ def _key(N, build):
                 h.update(p.name.encode())
                 h.update(p.read_bytes())
     h.update((REPO / "build.py").read_bytes())
-    h.update(f"N={N};flags={build.compile_flags()};py={sys.version_info[:2]};"
+    import sympy
+    h.update(f"N={N};flags={build.compile_flags()};py={sys.version_info[:2]};sympy={sympy.__version__};"
              f"abi={importlib.machinery.EXTENSION_SUFFIXES[0]}".encode())
     return h.hexdigest()[:16]
 

@@ -7,6 +7,16 @@ import numpy as np
 from .sim import state_map
 
 
+def state_map_x(plant, controller):
+    """T_x = blockdiag(T, T), shape (2 n_c, 2 n_p): controller states from plant states."""
+    T = state_map(plant, controller.model)
+    nc, npl = T.shape
+    Tx = np.zeros((2 * nc, 2 * npl))
+    Tx[:nc, :npl] = T
+    Tx[nc:, npl:] = T
+    return Tx
+
+
 def closed_loop_matrix(plant, controller):
     """A_cl of the plant (its own N and damping) linearized at rest under tau = F T_x x.
 
@@ -14,13 +24,8 @@ def closed_loop_matrix(plant, controller):
     (:func:`flexarm.sim.state_map`). p_eps(e) is of third order in e at rest when the controller's payload
     equals its nominal one, so F alone is the linearization of the whole law there.
     """
-    T = state_map(plant, controller.model)
-    nc, npl = T.shape
-    Tx = np.zeros((2 * nc, 2 * npl))
-    Tx[:nc, :npl] = T
-    Tx[nc:, npl:] = T
     A0, B0 = plant.linearize()
-    return A0 + B0 @ controller.F.reshape(1, -1) @ Tx
+    return A0 + B0 @ controller.F.reshape(1, -1) @ state_map_x(plant, controller)
 
 
 def closed_loop_eigenvalues(plant, controller):
@@ -93,10 +98,5 @@ def sampled_closed_loop_eigenvalues(plant, controller, control_period):
     aug[:n, :n] = A0 * control_period
     aug[:n, n:] = B0 * control_period
     E = scipy.linalg.expm(aug)
-    Tmap = state_map(plant, controller.model)
-    nc, npl = Tmap.shape
-    Tx = np.zeros((2 * nc, 2 * npl))
-    Tx[:nc, :npl] = Tmap
-    Tx[nc:, npl:] = Tmap
-    z = np.linalg.eigvals(E[:n, :n] + E[:n, n:] @ controller.F.reshape(1, -1) @ Tx)
+    z = np.linalg.eigvals(E[:n, :n] + E[:n, n:] @ controller.F.reshape(1, -1) @ state_map_x(plant, controller))
     return z[np.argsort(-np.abs(z))]

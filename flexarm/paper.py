@@ -136,7 +136,7 @@ def run_paper(out_dir, horizon=None, control_period=None, dt=None, plots=True, l
     }
     if plots:
         from . import plots as P
-        summary["figures"] = P.paper_figures(runs, out)
+        summary["figures"] = P.paper_figures(runs, out, tip_ref=ArmParams.paper().L * THETA_REF)
     summary["total_wall_time_s"] = time.perf_counter() - t0
     (out / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2, allow_nan=False) + "\n")
     if log:

@@ -29,14 +29,14 @@ def figure3(path, a_values=None):
     return str(path)
 
 
-def _response(runs, labels, title, path):
+def _response(runs, labels, title, path, tip_ref):
     plt = _plt()
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=(7, 7.5))
     for res, lab in zip(runs, labels):
         res.plot(axes=axes, label=lab)
     if len(runs) > 1:
         axes[0].legend()
-    axes[0].axhline(np.pi / 2, color="k", lw=0.6, ls=":")
+    axes[0].axhline(tip_ref, color="k", lw=0.6, ls=":", label="reference L theta_ref")
     axes[0].set_title(title)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -62,19 +62,19 @@ def _errors(known, unknown, title, path):
     return str(path)
 
 
-def paper_figures(runs, out_dir):
-    """Figures 3-9 from the runs of flexarm.paper; returns the list of written paths."""
+def paper_figures(runs, out_dir, tip_ref):
+    """Figures 3-9 from the runs of flexarm.paper; tip_ref = L theta_ref [m]; returns the written paths."""
     out = Path(out_dir)
     paths = [figure3(out / "fig3_mismatch_threshold.png")]
     paths.append(_response([runs["known_m0.1"]], [None], "Figure 4: known payload m = m0 = 0.1 kg",
-                           out / "fig4_known_m0.1.png"))
+                           out / "fig4_known_m0.1.png", tip_ref))
     paths.append(_response([runs["known_m0.5"]], [None], "Figure 5: known payload m = m0 = 0.5 kg",
-                           out / "fig5_known_m0.5.png"))
+                           out / "fig5_known_m0.5.png", tip_ref))
     for fig, m in (("fig6", 0.2), ("fig7", 0.5)):
         paths.append(_response([runs[f"known_m{m}"], runs[f"unknown_m{m}"]],
-                               [f"known m = {m} kg", f"unknown (nominal 0.1 kg)"],
+                               [f"known m = {m} kg", "unknown (nominal 0.1 kg)"],
                                f"Figure {fig[-1]}: actual payload m = {m} kg, known vs unknown",
-                               out / f"{fig}_unknown_m{m}.png"))
+                               out / f"{fig}_unknown_m{m}.png", tip_ref))
     for fig, m in (("fig8", 0.2), ("fig9", 0.5)):
         paths.append(_errors(runs[f"known_m{m}"], runs[f"unknown_m{m}"],
                              f"Figure {fig[-1]}: unknown minus known payload run, m = {m} kg",

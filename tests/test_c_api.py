@@ -1,0 +1,53 @@
+"""The C API a real-time target links against: the generic entry points agree with the Python wrappers, and
+the symbolic forcing of derive/ agrees with the hand-written O(N) per-step kernels."""
+
+import numpy as np
+import pytest
+
+import flexarm
+from flexarm.control import NonlinearController
+
+
+def _ptr(arm, a):
+    return arm._ffi.from_buffer("double[]", a)
+
+
+@pytest.mark.parametrize("N", [1, 2, 6])
+def test_generic_entry_points_match_api(N):
+    rng = np.random.default_rng(N)
+    arm = flexarm.Arm(N, flexarm.ArmParams.paper(m=0.3, damping=1e-3))
+    x = rng.normal(size=arm.nx) * 0.05
+    u, ud = x[: arm.n].copy(), x[arm.n:].copy()
+    udd = np.empty(arm.n)
+    assert arm._lib.flexarm_accel(arm._arm, _ptr(arm, u), _ptr(arm, ud), 0.7, _ptr(arm, udd)) == 0
+    np.testing.assert_array_equal(udd, arm.accel(u, ud, 0.7))
+    xd = np.empty(arm.nx)
+    assert arm._lib.flexarm_state_derivative(arm._arm, _ptr(arm, x), 0.7, _ptr(arm, xd)) == 0
+    np.testing.assert_array_equal(xd, arm.state_derivative(x, 0.7))
+
+
+@pytest.mark.parametrize("N", [1, 2, 3, 6, 8])
+def test_symbolic_forcing_equals_kernel_forces(N):
+    """M(u) accel(u, ud, tau) = f(u, ud, tau): the CSE'd forcing (derive/) against the O(N) kernels (csrc/)."""
+    rng = np.random.default_rng(10 + N)
+    arm = flexarm.Arm(N, flexarm.ArmParams(L=0.8, EI=3.0, rho=0.2, Ih=0.02, m=0.4, damping=2e-3))
+    for _ in range(3):
+        u, ud = rng.normal(size=arm.n) * 0.05, rng.normal(size=arm.n)
+        f = np.empty(arm.n)
+        arm._model.forcing(arm._p, _ptr(arm, u), _ptr(arm, ud), 0.9, _ptr(arm, f))
+        lhs = arm.mass_matrix(u) @ arm.accel(u, ud, 0.9)
+        np.testing.assert_allclose(lhs, f, rtol=0, atol=1e-11 * np.abs(f).max())
+        s = arm._model.rank_one_coeff(arm._p, _ptr(arm, u))
+        M = arm.mass_matrix(u)
+        assert M[0, 0] == pytest.approx(arm.mass_matrix(np.zeros(arm.n))[0, 0] + s, rel=1e-13)
+
+
+def test_ctrl_step_entry_point():
+    model = flexarm.Arm(2, flexarm.ArmParams.paper())
+    ctrl = NonlinearController(model, theta_ref=1.0)
+    x = np.linspace(-0.1, 0.1, model.nx)
+    tau = model._ffi.new("double *")
+    parts = np.empty(2)
+    assert model._lib.flexarm_ctrl_step(ctrl._ctrl, _ptr(model, x), tau, _ptr(model, parts)) == 0
+    assert tau[0] == ctrl.torque(x)
+    assert tuple(parts) == ctrl.parts(x)
