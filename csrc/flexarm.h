@@ -53,7 +53,7 @@ typedef struct flexarm_cache {
     int n;              /* number of generalized coordinates, 2N+1 */
     double m11_0;       /* kg m^2, (1,1) entry of M_bar_0: Ih + rho L^3/3 */
     double *g;          /* n-1, kg m: first row of M_bar_0 without its (1,1) entry */
-    double *blk;        /* N x 12: per node j the 2x2 blocks (column-major) G_j, S_j^-1, H_j of the block LDU
+    double *blk;        /* N x 12: per node j the 2x2 blocks (row-major) G_j, S_j^-1, H_j of the block LDU
                            factorization of the flexible block M_qq of M_bar_0 (G_0 and H_{N-1} unused):
                            S_0 = A_0, G_j = B_j S_{j-1}^-1, S_j = A_j - G_j B_j^T, H_j = S_j^-1 B_{j+1}^T,
                            A_j, B_j the diagonal and sub-diagonal node blocks */

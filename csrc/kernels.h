@@ -14,70 +14,60 @@
 #include "flexarm.h"
 
 #include <math.h>
-#include <string.h>
 
-/* The per-step kernels are short sweeps over arrays written just before by scalar stores: compiler
- * auto-vectorization there costs more (store-forwarding stalls, masked tails) than it gains, so the extension
- * is built with -fno-tree-vectorize (build.py) and the kernels use explicit two-lane vectors (one node's
- * displacement and rotation) where they pay. Measured with `flexarm bench`; see README. */
-
-/* Two-lane vectors (GCC/Clang vector extension): one node's (displacement, rotation) pair. */
-#if !defined(__GNUC__)
-#error "flexarm's kernels use the GCC/Clang vector extension (vector_size); build with gcc or clang"
+/* The per-step kernels are short, latency-bound sweeps over arrays written just before by scalar stores:
+ * auto-vectorization there costs more (store-forwarding stalls) than it gains, so the extension is built with
+ * -fno-tree-vectorize (build.py). The controller step is the exception: its (P e)_lower is a dense product
+ * that vectorizes well, so it opts back in. Measured with `flexarm bench`; see README. */
+#if defined(__GNUC__) && !defined(__clang__)
+#define FLEXARM_VECTORIZE __attribute__((optimize("tree-vectorize")))
+#else
+#define FLEXARM_VECTORIZE
 #endif
-typedef double flexarm_v2 __attribute__((vector_size(16)));
 
-static inline flexarm_v2 flexarm_v2_load(const double *p)
-{
-    flexarm_v2 v;
-    memcpy(&v, p, sizeof v);
-    return v;
-}
-
-static inline void flexarm_v2_store(double *p, flexarm_v2 v)
-{
-    memcpy(p, &v, sizeof v);
-}
-
-/* a . b with two-lane partial sums: a short dependency chain and half the instructions of a scalar loop */
+/* a . b with four partial sums: a short dependency chain instead of one of length n */
 static inline double flexarm_k_dot(int n, const double *restrict a, const double *restrict b)
 {
-    flexarm_v2 acc0 = {0.0, 0.0}, acc1 = {0.0, 0.0};
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
     int i = 0;
     for (; i + 4 <= n; i += 4) {
-        acc0 += flexarm_v2_load(a + i) * flexarm_v2_load(b + i);
-        acc1 += flexarm_v2_load(a + i + 2) * flexarm_v2_load(b + i + 2);
+        s0 += a[i] * b[i];
+        s1 += a[i + 1] * b[i + 1];
+        s2 += a[i + 2] * b[i + 2];
+        s3 += a[i + 3] * b[i + 3];
     }
-    for (; i + 2 <= n; i += 2) acc0 += flexarm_v2_load(a + i) * flexarm_v2_load(b + i);
-    acc0 += acc1;
-    double s = acc0[0] + acc0[1];
-    if (i < n) s += a[i] * b[i];
-    return s;
+    for (; i < n; ++i) s0 += a[i] * b[i];
+    return (s0 + s1) + (s2 + s3);
 }
 
-/* z = M_qq^-1 v (v, z of length 2N) by the cached block LDU factors (2x2 blocks stored column-major): two
- * sweeps over the N nodes, each node's pair one two-lane vector. */
+/* z = M_qq^-1 v (v, z of length 2N) by the cached block LDU factors: two sweeps over the N nodes. */
 static inline void flexarm_k_block_solve(const flexarm_cache *c, int N, const double *restrict v,
                                          double *restrict z)
 {
     const double *restrict b = c->blk;
-    flexarm_v2 y = flexarm_v2_load(v);
-    flexarm_v2_store(z, y);
+    double y0 = v[0], y1 = v[1];
+    z[0] = y0;
+    z[1] = y1;
     for (int j = 1; j < N; ++j) { /* y_j = v_j - G_j y_{j-1} */
         const double *G = b + 12 * j;
-        y = flexarm_v2_load(v + 2 * j) - flexarm_v2_load(G) * y[0] - flexarm_v2_load(G + 2) * y[1];
-        flexarm_v2_store(z + 2 * j, y);
+        const double a0 = v[2 * j] - G[0] * y0 - G[1] * y1;
+        const double a1 = v[2 * j + 1] - G[2] * y0 - G[3] * y1;
+        z[2 * j] = y0 = a0;
+        z[2 * j + 1] = y1 = a1;
     }
     for (int j = 0; j < N; ++j) { /* t_j = S_j^-1 y_j: independent across j */
         const double *S = b + 12 * j + 4;
-        const flexarm_v2 t = flexarm_v2_load(z + 2 * j);
-        flexarm_v2_store(z + 2 * j, flexarm_v2_load(S) * t[0] + flexarm_v2_load(S + 2) * t[1]);
+        const double a0 = S[0] * z[2 * j] + S[1] * z[2 * j + 1];
+        const double a1 = S[2] * z[2 * j] + S[3] * z[2 * j + 1];
+        z[2 * j] = a0;
+        z[2 * j + 1] = a1;
     }
-    flexarm_v2 x = flexarm_v2_load(z + 2 * N - 2);
     for (int j = N - 2; j >= 0; --j) { /* x_j = t_j - H_j x_{j+1} */
         const double *H = b + 12 * j + 8;
-        x = flexarm_v2_load(z + 2 * j) - flexarm_v2_load(H) * x[0] - flexarm_v2_load(H + 2) * x[1];
-        flexarm_v2_store(z + 2 * j, x);
+        const double a0 = z[2 * j] - H[0] * z[2 * j + 2] - H[1] * z[2 * j + 3];
+        const double a1 = z[2 * j + 1] - H[2] * z[2 * j + 2] - H[3] * z[2 * j + 3];
+        z[2 * j] = a0;
+        z[2 * j + 1] = a1;
     }
 }
 
@@ -152,10 +142,7 @@ static inline int flexarm_k_minv_prepped(const flexarm_arm *arm, int N, int dens
     flexarm_k_block_solve(c, N, v + 1, z);
     flexarm_k_update_apply(c, u, arm->params.L, tip, x0, z[tip - 1] - c->gw[tip - 1] * x0, &alpha, &beta);
     out[0] = x0 - alpha * c->w1[0] - beta * c->w2[0];
-    for (int i = 0; i < nq; i += 2)
-        flexarm_v2_store(out + 1 + i, flexarm_v2_load(z + i) - flexarm_v2_load(c->gw + i) * x0 -
-                                          flexarm_v2_load(c->w1 + 1 + i) * alpha -
-                                          flexarm_v2_load(c->w2 + 1 + i) * beta);
+    for (int i = 0; i < nq; ++i) out[1 + i] = z[i] - c->gw[i] * x0 - alpha * c->w1[1 + i] - beta * c->w2[1 + i];
     return FLEXARM_OK;
 }
 
@@ -169,53 +156,64 @@ static inline int flexarm_k_minv(const flexarm_arm *arm, int N, int dense, doubl
 
 /* Generalized forces f = b tau - C(u, ud) ud - K (u + beta ud) and s = q^T D q, O(N) in one pass over the
  * nodes: C ud = [2 thd (Dq . qd), -thd^2 Dq] (Christoffel form; only m11 depends on q), K and D block
- * tridiagonal with the same 2x2 blocks at every node of the uniform mesh but the tip's diagonal (checked at
- * init), kept in registers as columns; each node's (displacement, rotation) pair is one two-lane vector.
- * f_lin (nullable) gets b tau - K (u + beta ud). */
+ * tridiagonal with the same blocks at every node of the uniform mesh but the tip (checked at init), so the
+ * 2 x 12 coefficients stay in registers. f_lin (nullable) gets b tau - K (u + beta ud). */
 static inline double flexarm_k_forces(const flexarm_arm *arm, int N, const double *restrict u,
                                       const double *restrict ud, double tau, double *restrict f,
                                       double *restrict f_lin)
 {
     const flexarm_cache *c = &arm->cache;
     const double beta = arm->params.damping, thd = ud[0], thd2 = thd * thd;
-    /* node-0 row: diagonal block (slots 4..7) and upper block U (8..11), row-major; the lower block is U^T.
-     * Columns of [a b; c d] are (a, c) and (b, d); the columns of U^T are the rows of U. */
+    const double *restrict q = u + 1, *restrict qd = ud + 1;
+    /* node-0 row: diagonal block D (slots 4..7) and upper block U (8..11); the lower block is U^T */
     const double *K0 = c->kb, *D0 = c->db;
-    const flexarm_v2 kd0 = {K0[4], K0[6]}, kd1 = {K0[5], K0[7]}, ku0 = {K0[8], K0[10]}, ku1 = {K0[9], K0[11]};
-    const flexarm_v2 kl0 = {K0[8], K0[9]}, kl1 = {K0[10], K0[11]};
-    const flexarm_v2 dd0 = {D0[4], D0[6]}, dd1 = {D0[5], D0[7]}, du0 = {D0[8], D0[10]}, du1 = {D0[9], D0[11]};
-    const flexarm_v2 dl0 = {D0[8], D0[9]}, dl1 = {D0[10], D0[11]};
-    const flexarm_v2 zero = {0.0, 0.0};
-    flexarm_v2 sacc = zero, racc = zero;
-    flexarm_v2 wm = zero, qm = zero; /* node j-1: the clamp for j = 0 */
-    flexarm_v2 q = flexarm_v2_load(u + 1), qd = flexarm_v2_load(ud + 1);
-    flexarm_v2 w = q + beta * qd;
-    for (int j = 0; j < N; ++j) {
-        flexarm_v2 ku, dq, qp = zero, qdp = zero, wp = zero;
-        if (j < N - 1) {
-            qp = flexarm_v2_load(u + 3 + 2 * j);
-            qdp = flexarm_v2_load(ud + 3 + 2 * j);
-            wp = qp + beta * qdp;
-            ku = kl0 * wm[0] + kl1 * wm[1] + kd0 * w[0] + kd1 * w[1] + ku0 * wp[0] + ku1 * wp[1];
-            dq = dl0 * qm[0] + dl1 * qm[1] + dd0 * q[0] + dd1 * q[1] + du0 * qp[0] + du1 * qp[1];
-        } else { /* the tip node: its own diagonal blocks, no upper neighbour */
-            const double *KT = c->kb + 12 * j + 4, *DT = c->db + 12 * j + 4;
-            const flexarm_v2 kt0 = {KT[0], KT[2]}, kt1 = {KT[1], KT[3]};
-            const flexarm_v2 dt0 = {DT[0], DT[2]}, dt1 = {DT[1], DT[3]};
-            ku = kl0 * wm[0] + kl1 * wm[1] + kt0 * w[0] + kt1 * w[1];
-            dq = dl0 * qm[0] + dl1 * qm[1] + dt0 * q[0] + dt1 * q[1];
+    const double ka = K0[4], kb = K0[5], kc = K0[6], kd = K0[7], ke = K0[8], kf = K0[9], kg = K0[10], kh = K0[11];
+    const double da = D0[4], db = D0[5], dc = D0[6], dd = D0[7], de = D0[8], df = D0[9], dg = D0[10], dh = D0[11];
+    double s0 = 0.0, s1 = 0.0, r0 = 0.0, r1 = 0.0;
+    double wm0 = 0.0, wm1 = 0.0, qm0 = 0.0, qm1 = 0.0; /* node j-1 (the clamp for j = 0) */
+    double q0 = q[0], q1 = q[1], w0 = q0 + beta * qd[0], w1 = q1 + beta * qd[1];
+    for (int j = 0; j < N - 1; ++j) {
+        const double qp0 = q[2 * j + 2], qp1 = q[2 * j + 3];
+        const double wp0 = qp0 + beta * qd[2 * j + 2], wp1 = qp1 + beta * qd[2 * j + 3];
+        const double ku0 = ke * wm0 + kg * wm1 + ka * w0 + kb * w1 + ke * wp0 + kf * wp1;
+        const double ku1 = kf * wm0 + kh * wm1 + kc * w0 + kd * w1 + kg * wp0 + kh * wp1;
+        const double dq0 = de * qm0 + dg * qm1 + da * q0 + db * q1 + de * qp0 + df * qp1;
+        const double dq1 = df * qm0 + dh * qm1 + dc * q0 + dd * q1 + dg * qp0 + dh * qp1;
+        f[1 + 2 * j] = thd2 * dq0 - ku0;
+        f[2 + 2 * j] = thd2 * dq1 - ku1;
+        if (f_lin) {
+            f_lin[1 + 2 * j] = -ku0;
+            f_lin[2 + 2 * j] = -ku1;
         }
-        flexarm_v2_store(f + 1 + 2 * j, thd2 * dq - ku);
-        if (f_lin) flexarm_v2_store(f_lin + 1 + 2 * j, -ku);
-        sacc += q * dq;
-        racc += qd * dq;
-        wm = w, qm = q;
-        w = wp, q = qp, qd = qdp;
+        s0 += q0 * dq0;
+        s1 += q1 * dq1;
+        r0 += qd[2 * j] * dq0;
+        r1 += qd[2 * j + 1] * dq1;
+        wm0 = w0, wm1 = w1, qm0 = q0, qm1 = q1;
+        w0 = wp0, w1 = wp1, q0 = qp0, q1 = qp1;
     }
-    const double dqd = racc[0] + racc[1];
+    { /* the tip node: its own diagonal blocks, no upper neighbour */
+        const int j = N - 1;
+        const double *KT = c->kb + 12 * j + 4, *DT = c->db + 12 * j + 4;
+        const double ku0 = (ke * wm0 + kg * wm1) + (KT[0] * w0 + KT[1] * w1);
+        const double ku1 = (kf * wm0 + kh * wm1) + (KT[2] * w0 + KT[3] * w1);
+        const double dq0 = (de * qm0 + dg * qm1) + (DT[0] * q0 + DT[1] * q1);
+        const double dq1 = (df * qm0 + dh * qm1) + (DT[2] * q0 + DT[3] * q1);
+        f[1 + 2 * j] = thd2 * dq0 - ku0;
+        f[2 + 2 * j] = thd2 * dq1 - ku1;
+        if (f_lin) {
+            f_lin[1 + 2 * j] = -ku0;
+            f_lin[2 + 2 * j] = -ku1;
+        }
+        s0 += q0 * dq0;
+        s1 += q1 * dq1;
+        r0 += qd[2 * j] * dq0;
+        r1 += qd[2 * j + 1] * dq1;
+    }
+    const double dqd = r0 + r1;
     f[0] = tau - 2.0 * thd * dqd;
     if (f_lin) f_lin[0] = tau;
-    return sacc[0] + sacc[1];
+    return s0 + s1;
 }
 
 #endif /* FLEXARM_KERNELS_H */

@@ -56,7 +56,7 @@ static int block_factor(const double *M, int n, double *blk)
             for (int k = 0; k < 4; ++k) S[k] = A[k], G[k] = 0.0;
         } else {
             node_block(M, n, j, j - 1, B);
-            mat2_mul(B, blk + 12 * (j - 1) + 4, G); /* G_j = B_j S_{j-1}^-1 (row-major until the end) */
+            mat2_mul(B, blk + 12 * (j - 1) + 4, G); /* G_j = B_j S_{j-1}^-1 */
             Bt[0] = B[0], Bt[1] = B[2], Bt[2] = B[1], Bt[3] = B[3];
             mat2_mul(G, Bt, GBt);
             for (int k = 0; k < 4; ++k) S[k] = A[k] - GBt[k];
@@ -72,12 +72,6 @@ static int block_factor(const double *M, int n, double *blk)
         }
         node_block(M, n, j, j + 1, Bt); /* B_{j+1}^T = block (j, j+1) */
         mat2_mul(blk + 12 * j + 4, Bt, H);
-    }
-    for (int i = 0; i < 3 * N; ++i) { /* store the blocks column-major: two-lane column loads in kernels.h */
-        double *X = blk + 4 * i;
-        const double t = X[1];
-        X[1] = X[2];
-        X[2] = t;
     }
     return FLEXARM_OK;
 }

@@ -129,7 +129,7 @@ int {pre}state_derivative(const flexarm_arm *arm, const double *x, double tau, d
  *   B^T P e = (M^-1 e1) . (P e)_lower, e^T P (Delta A + Delta B F) e = (P e)_lower . h.
  * M is the controller's model with the payload it believes (arm->params.m); M0 that model at rest under
  * c->m_nominal. Only the lower half of P e is needed: its n x nx multiplications dominate the cost. */
-int {pre}ctrl_step(const flexarm_ctrl *c, const double *x, double *tau, double *parts)
+FLEXARM_VECTORIZE int {pre}ctrl_step(const flexarm_ctrl *c, const double *x, double *tau, double *parts)
 {{
     const flexarm_arm *arm = c->arm;
     const flexarm_cache *k = &arm->cache;
@@ -139,20 +139,10 @@ int {pre}ctrl_step(const flexarm_ctrl *c, const double *x, double *tau, double *
     for (int i = 0; i < {PRE}NX; ++i) e[i] = x[i];
     e[0] -= c->theta_ref;
     const double fe = flexarm_k_dot({PRE}NX, F, e);
-    /* lower half of P e as a sum of columns of P_lower_t (contiguous): theta's row, then node pairs */
-    double pe[{PRE}NQ];
-    {{
-        double p0 = 0.0;
-        flexarm_v2 pp[{N}];
-        for (int i = 0; i < {N}; ++i) pp[i] = (flexarm_v2){{0.0, 0.0}};
-        for (int j = 0; j < {PRE}NX; ++j) {{
-            const double *col = PT + j * {PRE}NQ;
-            p0 += col[0] * e[j];
-            for (int i = 0; i < {N}; ++i) pp[i] += flexarm_v2_load(col + 1 + 2 * i) * e[j];
-        }}
-        pe[0] = p0;
-        for (int i = 0; i < {N}; ++i) flexarm_v2_store(pe + 1 + 2 * i, pp[i]);
-    }}
+    double pe[{PRE}NQ]; /* lower half of P e, as a sum of columns: no long reductions */
+    for (int i = 0; i < {PRE}NQ; ++i) pe[i] = PT[i] * e[0];
+    for (int j = 1; j < {PRE}NX; ++j)
+        for (int i = 0; i < {PRE}NQ; ++i) pe[i] += PT[j * {PRE}NQ + i] * e[j];
     /* forces without the torque: by linearity M^-1 (f + fe e1) = M^-1 f + fe M^-1 e1, so the solves need not
      * wait for F e */
     double f0[{PRE}NQ], f1[{PRE}NQ], h0[{PRE}NQ], h1[{PRE}NQ];
