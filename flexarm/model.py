@@ -9,7 +9,7 @@ from . import _compile
 from .params import ArmParams
 
 _MINV = {"banded": 0, "dense": 1}
-MAX_N = 2000  # the C sizes are ints; beyond this the symbolic derivation alone would take hours
+MAX_N = 500  # derivation time grows faster than linearly (N = 50: about 6 s); beyond this it takes many minutes
 
 
 def _real_array(name, value):
