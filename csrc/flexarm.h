@@ -115,6 +115,7 @@ typedef struct flexarm_model {
     int (*accel)(const flexarm_arm *arm, const double *u, const double *ud, double tau, double *udd);
     int (*state_derivative)(const flexarm_arm *arm, const double *x, double tau, double *xdot);
     int (*ctrl_step)(const flexarm_ctrl *c, const double *x, double *tau, double *parts);
+    void (*tip)(const flexarm_params *p, const double *u, double *out);                  /* [y_tip, tip pos] m */
 } flexarm_model;
 
 /* ---- model runtime (csrc/model.c) -------------------------------------------------------------- */

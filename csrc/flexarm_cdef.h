@@ -38,6 +38,7 @@ typedef struct flexarm_model {
     int (*accel)(const flexarm_arm *arm, const double *u, const double *ud, double tau, double *udd);
     int (*state_derivative)(const flexarm_arm *arm, const double *x, double tau, double *xdot);
     int (*ctrl_step)(const flexarm_ctrl *c, const double *x, double *tau, double *parts);
+    void (*tip)(const flexarm_params *p, const double *u, double *out);
 } flexarm_model;
 
 const flexarm_model *flexarm_model_get(int N);

@@ -82,6 +82,11 @@ class _Emitter:
         out.append(self._sym_function(
             f"void {self.pre}forcing({cp}, const double *u, const double *ud, double tau, double *f)",
             [(f"f[{k}]", b[k] - cud[k] - ku[k]) for k in range(n)], P + u + ud + [tau]))
+        L = P[0]
+        tip = self.model.tip_index
+        out.append(self._sym_function(
+            f"void {self.pre}tip({cp}, const double *u, double *out)",
+            [("out[0]", u[tip]), ("out[1]", L * u[0] + u[tip])], P + u))
         out.append(self._sym_function(
             f"double {self.pre}rank_one_coeff({cp}, const double *u)",
             [("const double s", M.rank_one_coeff)], P + u, body_after="    return s;\n"))
@@ -197,6 +202,7 @@ void {pre}coriolis_matrix({cp}, const double *u, const double *ud, double *C);
 void {pre}coriolis_vector({cp}, const double *u, const double *ud, double *Cud);
 void {pre}energy({cp}, const double *u, const double *ud, double *TV);
 void {pre}forcing({cp}, const double *u, const double *ud, double tau, double *f);
+void {pre}tip({cp}, const double *u, double *out); /* [y_tip, L theta + y_tip], m */
 double {pre}rank_one_coeff({cp}, const double *u);
 int {pre}minv_apply(const flexarm_arm *arm, double s, double m, const double *v, double *out);
 int {pre}minv_apply_dense(const flexarm_arm *arm, double s, double m, const double *v, double *out);
@@ -246,7 +252,7 @@ enum {{
     {self.N}, {self.n}, {2 * self.n}, "{input_hash(self.N)[:16]}",
     {pre}mass_matrix, {pre}mass_matrix_bar0, {pre}stiffness_matrix, {pre}coriolis_matrix,
     {pre}coriolis_vector, {pre}energy, {pre}forcing, {pre}rank_one_coeff,
-    {pre}minv_apply, {pre}minv_apply_dense, {pre}accel, {pre}state_derivative, {pre}ctrl_step
+    {pre}minv_apply, {pre}minv_apply_dense, {pre}accel, {pre}state_derivative, {pre}ctrl_step, {pre}tip
 }};
 """)
         return "\n".join(parts)

@@ -51,3 +51,13 @@ def test_ctrl_step_entry_point():
     assert model._lib.flexarm_ctrl_step(ctrl._ctrl, _ptr(model, x), tau, _ptr(model, parts)) == 0
     assert tau[0] == ctrl.torque(x)
     assert tuple(parts) == ctrl.parts(x)
+
+
+@pytest.mark.parametrize("N", [1, 3, 8])
+def test_emitted_tip(N):
+    arm = flexarm.Arm(N, flexarm.ArmParams(L=0.7))
+    u = np.random.default_rng(N).normal(size=arm.n)
+    out = np.empty(2)
+    arm._model.tip(arm._p, _ptr(arm, u), _ptr(arm, out))
+    assert out[0] == arm.tip_deflection(u) == u[2 * N - 1]
+    assert out[1] == pytest.approx(arm.tip_position(u), rel=1e-15)
