@@ -41,6 +41,8 @@ FLEXARM_OK = 0
 FLEXARM_ERR_ARG = -1
 FLEXARM_ERR_SYS = -6
 FLEXARM_ERR_INTERRUPTED = -7
+# kept here (rather than imported) so this module loads on its own; tests/test_c_api.py checks it against
+# flexarm._compile.STATUS
 STATUS_NAMES = {
     FLEXARM_OK: "ok",
     FLEXARM_ERR_ARG: "bad argument",

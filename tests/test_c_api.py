@@ -61,3 +61,19 @@ def test_emitted_tip(N):
     arm._model.tip(arm._p, _ptr(arm, u), _ptr(arm, out))
     assert out[0] == arm.tip_deflection(u) == u[2 * N - 1]
     assert out[1] == pytest.approx(arm.tip_position(u), rel=1e-15)
+
+
+def test_status_names_cover_the_header():
+    """flexarm._compile.STATUS names every status code of csrc/flexarm.h, with the same values as the cdef."""
+    import re
+    from pathlib import Path
+    from flexarm._compile import STATUS
+    root = Path(__file__).resolve().parent.parent
+    enum = dict((name, int(v)) for name, v in re.findall(r"(FLEXARM_(?:OK|ERR_\w+)) = (-?\d+)",
+                                                          (root / "csrc" / "flexarm.h").read_text()))
+    cdef = dict((name, int(v)) for name, v in re.findall(r"#define (FLEXARM_(?:OK|ERR_\w+)) (-?\d+)",
+                                                          (root / "csrc" / "flexarm_cdef.h").read_text()))
+    assert enum and enum == cdef
+    assert set(enum.values()) == set(STATUS)
+    from flexarm.rt_report import STATUS_NAMES
+    assert all(STATUS[k] == v for k, v in STATUS_NAMES.items())
