@@ -91,8 +91,8 @@ typedef struct flexarm_ctrl {
     double eps;             /* eps of (26), in torque-gain units squared */
     double *F;              /* nx, N m per state unit: linear gain, tau_lin = F e */
     double *P;              /* nx x nx, row-major, symmetric positive definite: Lyapunov matrix of (22) */
-    double *P_lower_t;      /* nx x n: rows n..nx-1 of P transposed, P_lower_t[j n + i] = P[n + i][j], so that
-                               (P e)_lower is a sum of contiguous columns */
+    double *HK;             /* n x (n-1), row-major: M_bar_0^-1 [0; K_qq] (so M_bar_0^-1 K u = HK q) */
+    double *GD;             /* n x (n-1), row-major: M_bar_0^-1 [0; D] (D: the q-block of m11's quadratic form) */
     void *block;            /* owned allocation behind F and P */
 } flexarm_ctrl;
 

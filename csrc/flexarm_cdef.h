@@ -21,7 +21,7 @@ typedef struct flexarm_arm {
     const struct flexarm_model *model; flexarm_params params; int minv_method; flexarm_cache cache; void *block;
 } flexarm_arm;
 typedef struct flexarm_ctrl {
-    const flexarm_arm *arm; double m_nominal; double theta_ref; double eps; double *F; double *P; double *P_lower_t; void *block;
+    const flexarm_arm *arm; double m_nominal; double theta_ref; double eps; double *F; double *P; double *HK; double *GD; void *block;
 } flexarm_ctrl;
 typedef struct flexarm_model {
     int N; int n; int nx; const char *input_hash;

@@ -216,4 +216,29 @@ static inline double flexarm_k_forces(const flexarm_arm *arm, int N, const doubl
     return s0 + s1;
 }
 
+/* s = q^T D q and r = qd^T D q (the two quadratic forms of m11 and its rate), O(N) as in flexarm_k_forces. */
+static inline void flexarm_k_dforms(const flexarm_cache *c, int N, const double *restrict u,
+                                    const double *restrict ud, double *s_out, double *r_out)
+{
+    const double *restrict q = u + 1, *restrict qd = ud + 1;
+    const double *D0 = c->db;
+    const double da = D0[4], db = D0[5], dc = D0[6], dd = D0[7], de = D0[8], df = D0[9], dg = D0[10], dh = D0[11];
+    double s0 = 0.0, s1 = 0.0, r0 = 0.0, r1 = 0.0, qm0 = 0.0, qm1 = 0.0, q0 = q[0], q1 = q[1];
+    for (int j = 0; j < N - 1; ++j) {
+        const double qp0 = q[2 * j + 2], qp1 = q[2 * j + 3];
+        const double dq0 = de * qm0 + dg * qm1 + da * q0 + db * q1 + de * qp0 + df * qp1;
+        const double dq1 = df * qm0 + dh * qm1 + dc * q0 + dd * q1 + dg * qp0 + dh * qp1;
+        s0 += q0 * dq0;
+        s1 += q1 * dq1;
+        r0 += qd[2 * j] * dq0;
+        r1 += qd[2 * j + 1] * dq1;
+        qm0 = q0, qm1 = q1, q0 = qp0, q1 = qp1;
+    }
+    const double *DT = c->db + 12 * (N - 1) + 4;
+    const double dq0 = de * qm0 + dg * qm1 + DT[0] * q0 + DT[1] * q1;
+    const double dq1 = df * qm0 + dh * qm1 + DT[2] * q0 + DT[3] * q1;
+    *s_out = (s0 + s1) + (q0 * dq0 + q1 * dq1);
+    *r_out = (r0 + r1) + (qd[2 * N - 2] * dq0 + qd[2 * N - 1] * dq1);
+}
+
 #endif /* FLEXARM_KERNELS_H */

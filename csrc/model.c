@@ -285,6 +285,21 @@ int flexarm_state_derivative_batch(const flexarm_arm *arm, int K, const double *
 }
 
 /* ---- controller -------------------------------------------------------------------------------- */
+/* out (n x (n-1), row-major) = M_bar_0^-1 [0; B] for the flexible block B given by node rows (kb or db) */
+static void solve_columns(const flexarm_cache *c, int N, const double *rows, double *out, double *v, double *x)
+{
+    const int n = 2 * N + 1, nq = n - 1;
+    for (int j = 0; j < nq; ++j) {
+        v[0] = 0.0;
+        for (int i = 0; i < nq; ++i) { /* column j of B: entry (i, j) from node row i/2, block (j/2 - i/2 + 1) */
+            const int bi = i / 2, bj = j / 2, b = bj - bi + 1;
+            v[1 + i] = (b >= 0 && b <= 2) ? rows[12 * bi + 4 * b + 2 * (i % 2) + (j % 2)] : 0.0;
+        }
+        flexarm_k_arrow_solve(c, N, v, x);
+        for (int i = 0; i < n; ++i) out[i * nq + j] = x[i];
+    }
+}
+
 int flexarm_ctrl_init(flexarm_ctrl *c, const flexarm_arm *arm, double m_nominal, double theta_ref, double eps,
                       const double *F, const double *P)
 {
@@ -292,9 +307,8 @@ int flexarm_ctrl_init(flexarm_ctrl *c, const flexarm_arm *arm, double m_nominal,
     memset(c, 0, sizeof(*c));
     if (!(isfinite(m_nominal) && m_nominal >= 0.0) || !isfinite(theta_ref) || !(isfinite(eps) && eps > 0.0))
         return FLEXARM_ERR_ARG;
-    const int nx = arm->model->nx;
-    const int n = arm->model->n;
-    double *block = (double *)malloc(sizeof(double) * (size_t)(nx + nx * nx + nx * n));
+    const int nx = arm->model->nx, n = arm->model->n, nq = n - 1, N = arm->model->N;
+    double *block = (double *)malloc(sizeof(double) * (size_t)(nx + nx * nx + 2 * n * nq + 2 * n));
     if (!block) return FLEXARM_ERR_NOMEM;
     for (int i = 0; i < nx + nx * nx; ++i) {
         const double v = i < nx ? F[i] : P[i - nx];
@@ -311,10 +325,16 @@ int flexarm_ctrl_init(flexarm_ctrl *c, const flexarm_arm *arm, double m_nominal,
     c->eps = eps;
     c->F = block;
     c->P = block + nx;
-    c->P_lower_t = c->P + nx * nx;
-    for (int j = 0; j < nx; ++j)
-        for (int i = 0; i < n; ++i) c->P_lower_t[j * n + i] = P[(n + i) * nx + j];
+    c->HK = c->P + nx * nx;
+    c->GD = c->HK + n * nq;
+    double *v = c->GD + n * nq, *x = v + n;
+    solve_columns(&arm->cache, N, arm->cache.kb, c->HK, v, x);
+    solve_columns(&arm->cache, N, arm->cache.db, c->GD, v, x);
     c->block = block;
+    if (!all_finite(2 * n * nq, c->HK)) {
+        flexarm_ctrl_free(c);
+        return FLEXARM_ERR_NONFINITE;
+    }
     return FLEXARM_OK;
 }
 

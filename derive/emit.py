@@ -126,52 +126,92 @@ int {pre}state_derivative(const flexarm_arm *arm, const double *x, double tau, d
 }}
 """]
 
-    def controller_function(self):
-        pre, PRE, N = self.pre, self.PRE, self.N
-        return f"""/* The nonlinear feedback law (24)/(26), matrix-free:
- *   e = x - X_ref, tau = F e + p_eps(e),
- *   (Delta A + Delta B F) e = [0; h], h = M^-1 (b F e - C qd - K q - beta K qd) - M0^-1 (b F e - K q - beta K qd),
- *   B^T P e = (M^-1 e1) . (P e)_lower, e^T P (Delta A + Delta B F) e = (P e)_lower . h.
- * M is the controller's model with the payload it believes (arm->params.m); M0 that model at rest under
- * c->m_nominal. Only the lower half of P e is needed: its n x nx multiplications dominate the cost. */
-FLEXARM_VECTORIZE int {pre}ctrl_step(const flexarm_ctrl *c, const double *x, double *tau, double *parts)
-{{
-    const flexarm_arm *arm = c->arm;
-    const flexarm_cache *k = &arm->cache;
-    const double *PT = c->P_lower_t;
-    const double *F = c->F;
-    double e[{PRE}NX];
+    def _ctrl_products(self):
+        """C for F e, (P e)_lower, GD q and the two HK rows: unrolled sums with the state in locals for small N
+        (short, independent chains the compiler schedules freely), loops of dot products beyond."""
+        n, PRE = self.n, self.PRE
+        nx, nq, tip = 2 * n, n - 1, self.model.tip_index
+        if self.N > 8:
+            dense = f"""    double e[{PRE}NX];
     for (int i = 0; i < {PRE}NX; ++i) e[i] = x[i];
     e[0] -= c->theta_ref;
     const double fe = flexarm_k_dot({PRE}NX, F, e);
-    double pe[{PRE}NQ]; /* lower half of P e, as a sum of columns: no long reductions */
-    for (int i = 0; i < {PRE}NQ; ++i) pe[i] = PT[i] * e[0];
-    for (int j = 1; j < {PRE}NX; ++j)
-        for (int i = 0; i < {PRE}NQ; ++i) pe[i] += PT[j * {PRE}NQ + i] * e[j];
-    /* forces without the torque: by linearity M^-1 (f + fe e1) = M^-1 f + fe M^-1 e1, so the solves need not
-     * wait for F e */
-    double f0[{PRE}NQ], f1[{PRE}NQ], h0[{PRE}NQ], h1[{PRE}NQ];
-    const double s = flexarm_k_forces(arm, {N}, x, x + {PRE}NQ, 0.0, f1, f0);
-    /* one prepared update serves M^-1 f1 and M^-1 e1; M0 is the model at rest (s = 0) under m_nominal */
+    double pe[{PRE}NQ]; /* lower half of P e: n independent dot products */
+    for (int i = 0; i < {PRE}NQ; ++i) pe[i] = flexarm_k_dot({PRE}NX, P + ({PRE}NQ + i) * {PRE}NX, e);
+"""
+            gd = f"""    double gq[{PRE}NQ]; /* GD q */
+    for (int i = 0; i < {PRE}NQ; ++i) gq[i] = flexarm_k_dot({PRE}NQ - 1, GD + i * ({PRE}NQ - 1), q);
+    /* x0 = M_bar_0^-1 (-K w) and x1 = x0 - M_bar_0^-1 C qd: entries 0 and tip (the update needs no more) */
+    const double hk0 = flexarm_k_dot({PRE}NQ - 1, HK, w);
+    const double hkt = flexarm_k_dot({PRE}NQ - 1, HK + tip * ({PRE}NQ - 1), w);
+"""
+            return dense, gd
+
+        def dot(mat, row, width, vec):
+            return " + ".join(f"{mat}[{row * width + j}] * {vec}{j}" for j in range(width))
+
+        lines = ["    const double e0 = x[0] - c->theta_ref;"]
+        lines += [f"    const double e{j} = x[{j}];" for j in range(1, nx)]
+        lines.append(f"    const double fe = {dot('F', 0, nx, 'e')};")
+        lines.append(f"    double pe[{PRE}NQ]; /* lower half of P e */")
+        lines += [f"    pe[{i}] = {dot('P', n + i, nx, 'e')};" for i in range(n)]
+        dense = "\n".join(lines) + "\n"
+        g = [f"    const double q{j} = q[{j}], w{j} = w[{j}];" for j in range(nq)]
+        g.append(f"    double gq[{PRE}NQ]; /* GD q */")
+        g += [f"    gq[{i}] = {dot('GD', i, nq, 'q')};" for i in range(n)]
+        g.append("    /* x0 = M_bar_0^-1 (-K w) and x1 = x0 - M_bar_0^-1 C qd: entries 0 and tip (the update needs no more) */")
+        g.append(f"    const double hk0 = {dot('HK', 0, nq, 'w')};")
+        g.append(f"    const double hkt = {dot('HK', tip, nq, 'w')};")
+        return dense, "\n".join(g) + "\n"
+
+    def controller_function(self):
+        pre, PRE, N = self.pre, self.PRE, self.N
+        dense_products, gd_products = self._ctrl_products()
+        return f"""/* The nonlinear feedback law (24)/(26), matrix-free:
+ *   e = x - X_ref, tau = F e + p_eps(e),
+ *   (Delta A + Delta B F) e = [0; h], h = M^-1 (b F e - C qd - K w) - M0^-1 (b F e - K w), w = q + beta qd,
+ *   B^T P e = (M^-1 e1) . (P e)_lower, e^T P (Delta A + Delta B F) e = (P e)_lower . h.
+ * M is the controller's model with the payload it believes (arm->params.m), M0 that model at rest under
+ * c->m_nominal; both are M_bar_0 plus the rank-two update (Appendix A), M^-1 v = x - alpha w1 - beta w2 with
+ * x = M_bar_0^-1 v. By linearity, with the cached HK = M_bar_0^-1 [0; K] and GD = M_bar_0^-1 [0; D]:
+ *   M_bar_0^-1 (b F e - K w) = F e w1 - HK w,   M_bar_0^-1 (C qd) = 2 thd (qd^T D q) w1 - thd^2 GD q,
+ * so h needs only HK w's and x's entries 0 and tip, GD q, and scalars; (P e)_lower dominates the cost. */
+int {pre}ctrl_step(const flexarm_ctrl *c, const double *x, double *tau, double *parts)
+{{
+    const flexarm_arm *arm = c->arm;
+    const flexarm_cache *k = &arm->cache;
+    const double *P = c->P, *F = c->F, *HK = c->HK, *GD = c->GD;
+    const double *q = x + 1, *qd = x + {PRE}NQ + 1;
+    const int tip = {PRE}U_TIP;
+{dense_products}    /* s = q^T D q (the rank-one coefficient), r = qd^T D q */
+    double s, r;
+    flexarm_k_dforms(k, {N}, x, x + {PRE}NQ, &s, &r);
+    const double beta_d = arm->params.damping, thd = x[{PRE}NQ];
+    double w[{PRE}NQ - 1];
+    for (int i = 0; i < {PRE}NQ - 1; ++i) w[i] = q[i] + beta_d * qd[i];
+{gd_products}
+    const double c2 = -2.0 * thd * r, t2 = thd * thd;
+    const double x0_0 = -hk0, x0_t = -hkt;
+    const double x1_0 = x0_0 + c2 * k->w1[0] + t2 * gq[0], x1_t = x0_t + c2 * k->w1[tip] + t2 * gq[tip];
     const flexarm_k_upd um = flexarm_k_update_prep(k, s, arm->params.m);
     const flexarm_k_upd u0 = flexarm_k_update_prep(k, 0.0, c->m_nominal);
-    const int dense = arm->minv_method == FLEXARM_MINV_DENSE;
-    int status = flexarm_k_minv_prepped(arm, {N}, dense, &um, f1, h1);
-    if (status != FLEXARM_OK) return status;
-    status = flexarm_k_minv_prepped(arm, {N}, dense, &u0, f0, h0);
-    if (status != FLEXARM_OK) return status;
-    /* M^-1 e1 = (1 - a) w1 - b w2 and M0^-1 e1 = (1 - a0) w1 - b0 w2, since M_bar_0^-1 e1 = w1 */
-    double a, b, a0, b0;
-    flexarm_k_update_apply(k, &um, arm->params.L, {PRE}U_TIP, k->w1[0], k->w1[{PRE}U_TIP], &a, &b);
-    flexarm_k_update_apply(k, &u0, arm->params.L, {PRE}U_TIP, k->w1[0], k->w1[{PRE}U_TIP], &a0, &b0);
-    double dh[{PRE}NQ];
-    for (int i = 0; i < {PRE}NQ; ++i) dh[i] = h1[i] - h0[i];
+    if (um.status != FLEXARM_OK) return um.status;
+    if (u0.status != FLEXARM_OK) return u0.status;
+    const double L = arm->params.L;
+    double a1, b1, a0, b0, ae, be, ae0, be0;
+    flexarm_k_update_apply(k, &um, L, tip, x1_0, x1_t, &a1, &b1);           /* M^-1 f1 */
+    flexarm_k_update_apply(k, &u0, L, tip, x0_0, x0_t, &a0, &b0);           /* M0^-1 f0 */
+    flexarm_k_update_apply(k, &um, L, tip, k->w1[0], k->w1[tip], &ae, &be);  /* M^-1 e1 */
+    flexarm_k_update_apply(k, &u0, L, tip, k->w1[0], k->w1[tip], &ae0, &be0); /* M0^-1 e1 */
     const double pw1 = flexarm_k_dot({PRE}NQ, pe, k->w1), pw2 = flexarm_k_dot({PRE}NQ, pe, k->w2);
-    const double w = (1.0 - a) * pw1 - b * pw2;             /* B^T P e */
-    const double w0 = (1.0 - a0) * pw1 - b0 * pw2;          /* B0^T P e */
-    const double num = flexarm_k_dot({PRE}NQ, pe, dh) + fe * (w - w0); /* e^T P (Delta A + Delta B F) e */
-    const double nb = w * w;
-    const double pe_eps = -w * num / (nb >= c->eps ? nb : c->eps);
+    const double pg = flexarm_k_dot({PRE}NQ, pe, gq);
+    /* pe . (h1 - h0) without the F e part: pe . (x1 - x0) - (a1 - a0) pw1 - (b1 - b0) pw2 */
+    const double pdh = c2 * pw1 + t2 * pg - (a1 - a0) * pw1 - (b1 - b0) * pw2;
+    const double wb = (1.0 - ae) * pw1 - be * pw2;     /* B^T P e */
+    const double wb0 = (1.0 - ae0) * pw1 - be0 * pw2;  /* B0^T P e */
+    const double num = pdh + fe * (wb - wb0);          /* e^T P (Delta A + Delta B F) e */
+    const double nb = wb * wb;
+    const double pe_eps = -wb * num / (nb >= c->eps ? nb : c->eps);
     *tau = fe + pe_eps;
     if (parts) {{
         parts[0] = fe;
