@@ -131,7 +131,7 @@ int {pre}state_derivative(const flexarm_arm *arm, const double *x, double tau, d
         (short, independent chains the compiler schedules freely), loops of dot products beyond."""
         n, PRE = self.n, self.PRE
         nx, nq, tip = 2 * n, n - 1, self.model.tip_index
-        if self.N > 8:
+        if self.N > 4:  # measured: unrolled sums win up to N = 4 and lose at N = 8 (code size)
             dense = f"""    double e[{PRE}NX];
     for (int i = 0; i < {PRE}NX; ++i) e[i] = x[i];
     e[0] -= c->theta_ref;
