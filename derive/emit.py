@@ -7,7 +7,7 @@ import time
 import sympy as sp
 
 from . import GENERATOR_VERSION
-from .model import PARAM_SYMBOLS, derive_model, tau
+from .model import PARAM_SYMBOLS, beta, derive_model, tau
 
 PARAM_FIELDS = {"L": "L", "EI": "EI", "rho": "rho", "Ih": "Ih", "m": "m", "beta": "damping"}
 DERIVE_SOURCES = ("__init__.py", "shapes.py", "model.py", "printer.py", "emit.py", "write.py")
@@ -71,7 +71,7 @@ class _Emitter:
             cud[k] += e * ud[j]
         ku = [0] * n
         for (k, j), e in M.stiffness.items():
-            ku[k] += e * (u[j] + P[5] * ud[j])
+            ku[k] += e * (u[j] + beta * ud[j])
         out.append(self._sym_function(
             f"void {self.pre}coriolis_vector({cp}, const double *u, const double *ud, double *Cud)",
             [(f"Cud[{k}]", cud[k]) for k in range(n)], P + u + ud))
