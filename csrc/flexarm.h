@@ -61,12 +61,14 @@ typedef struct flexarm_cache {
     double *db;         /* N x 12, kg..: D (= M_qq + m e_tip e_tip^T) by node rows, as kb */
     double *gw;         /* n-1, m: M_qq^-1 g */
     double schur_inv;   /* 1/(kg m^2): 1 / (m11_0 - g^T M_qq^-1 g) */
+    double schur;       /* kg m^2: m11_0 - g^T M_qq^-1 g */
     double *w1;         /* n: M_bar_0^-1 e1 */
     double *w2;         /* n: M_bar_0^-1 d2, d2 = L e1 + e_tip */
     double g11;         /* e1^T M_bar_0^-1 e1 */
     double g12;         /* e1^T M_bar_0^-1 d2 */
     double g22;         /* d2^T M_bar_0^-1 d2 */
     double *ainv;       /* n x n, row-major: dense M_bar_0^-1 (the paper's path) */
+    int sparse_diag;    /* 1 when the interior diagonal node blocks of K and D have zero off-diagonal entries */
 } flexarm_cache;
 
 struct flexarm_model;

@@ -13,8 +13,8 @@
 
 typedef struct flexarm_params { double L; double EI; double rho; double Ih; double m; double damping; } flexarm_params;
 typedef struct flexarm_cache {
-    int n; double m11_0; double *g; double *blk; double *kb; double *db; double *gw; double schur_inv;
-    double *w1; double *w2; double g11; double g12; double g22; double *ainv;
+    int n; double m11_0; double *g; double *blk; double *kb; double *db; double *gw; double schur_inv; double schur;
+    double *w1; double *w2; double g11; double g12; double g22; double *ainv; int sparse_diag;
 } flexarm_cache;
 struct flexarm_model;
 typedef struct flexarm_arm {

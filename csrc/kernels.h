@@ -141,8 +141,10 @@ static inline int flexarm_k_minv_prepped(const flexarm_arm *arm, int N, int dens
     double z[nq];
     flexarm_k_block_solve(c, N, v + 1, z);
     flexarm_k_update_apply(c, u, arm->params.L, tip, x0, z[tip - 1] - c->gw[tip - 1] * x0, &alpha, &beta);
+    /* x_q = z - gw x0 and w1 = [schur_inv; -gw schur_inv], so x_q - alpha w1_q = z + (x0 / schur_inv - alpha) w1_q */
+    const double gamma = x0 * c->schur - alpha;
     out[0] = x0 - alpha * c->w1[0] - beta * c->w2[0];
-    for (int i = 0; i < nq; ++i) out[1 + i] = z[i] - c->gw[i] * x0 - alpha * c->w1[1 + i] - beta * c->w2[1 + i];
+    for (int i = 0; i < nq; ++i) out[1 + i] = z[i] + gamma * c->w1[1 + i] - beta * c->w2[1 + i];
     return FLEXARM_OK;
 }
 
@@ -158,27 +160,35 @@ static inline int flexarm_k_minv(const flexarm_arm *arm, int N, int dense, doubl
  * nodes: C ud = [2 thd (Dq . qd), -thd^2 Dq] (Christoffel form; only m11 depends on q), K and D block
  * tridiagonal with the same blocks at every node of the uniform mesh but the tip (checked at init), so the
  * 2 x 12 coefficients stay in registers. f_lin (nullable) gets b tau - K (u + beta ud). */
-static inline double flexarm_k_forces(const flexarm_arm *arm, int N, const double *restrict u,
-                                      const double *restrict ud, double tau, double *restrict f,
-                                      double *restrict f_lin)
+static inline double flexarm_k_forces_impl(const flexarm_arm *arm, int N, const double *restrict u,
+                                           const double *restrict ud, double tau, double *restrict f,
+                                           double *restrict f_lin, const int general)
 {
     const flexarm_cache *c = &arm->cache;
-    const double beta = arm->params.damping, thd = ud[0], thd2 = thd * thd;
+    const double beta = general ? arm->params.damping : 0.0, thd = ud[0], thd2 = thd * thd;
     const double *restrict q = u + 1, *restrict qd = ud + 1;
     /* node-0 row: diagonal block D (slots 4..7) and upper block U (8..11); the lower block is U^T */
     const double *K0 = c->kb, *D0 = c->db;
-    const double ka = K0[4], kb = K0[5], kc = K0[6], kd = K0[7], ke = K0[8], kf = K0[9], kg = K0[10], kh = K0[11];
-    const double da = D0[4], db = D0[5], dc = D0[6], dd = D0[7], de = D0[8], df = D0[9], dg = D0[10], dh = D0[11];
+    const double ka = K0[4], kd = K0[7], ke = K0[8], kf = K0[9], kg = K0[10], kh = K0[11];
+    const double da = D0[4], dd = D0[7], de = D0[8], df = D0[9], dg = D0[10], dh = D0[11];
+    /* the off-diagonal entries of the interior diagonal blocks vanish for uniform Hermite elements */
+    const double kb = general ? K0[5] : 0.0, kc = general ? K0[6] : 0.0;
+    const double db = general ? D0[5] : 0.0, dc = general ? D0[6] : 0.0;
     double s0 = 0.0, s1 = 0.0, r0 = 0.0, r1 = 0.0;
     double wm0 = 0.0, wm1 = 0.0, qm0 = 0.0, qm1 = 0.0; /* node j-1 (the clamp for j = 0) */
-    double q0 = q[0], q1 = q[1], w0 = q0 + beta * qd[0], w1 = q1 + beta * qd[1];
+    double q0 = q[0], q1 = q[1], w0 = general ? q0 + beta * qd[0] : q0, w1 = general ? q1 + beta * qd[1] : q1;
     for (int j = 0; j < N - 1; ++j) {
         const double qp0 = q[2 * j + 2], qp1 = q[2 * j + 3];
-        const double wp0 = qp0 + beta * qd[2 * j + 2], wp1 = qp1 + beta * qd[2 * j + 3];
-        const double ku0 = ke * wm0 + kg * wm1 + ka * w0 + kb * w1 + ke * wp0 + kf * wp1;
-        const double ku1 = kf * wm0 + kh * wm1 + kc * w0 + kd * w1 + kg * wp0 + kh * wp1;
-        const double dq0 = de * qm0 + dg * qm1 + da * q0 + db * q1 + de * qp0 + df * qp1;
-        const double dq1 = df * qm0 + dh * qm1 + dc * q0 + dd * q1 + dg * qp0 + dh * qp1;
+        const double wp0 = general ? qp0 + beta * qd[2 * j + 2] : qp0;
+        const double wp1 = general ? qp1 + beta * qd[2 * j + 3] : qp1;
+        const double ku0 = general ? ke * wm0 + kg * wm1 + ka * w0 + kb * w1 + ke * wp0 + kf * wp1
+                                   : ke * wm0 + kg * wm1 + ka * w0 + ke * wp0 + kf * wp1;
+        const double ku1 = general ? kf * wm0 + kh * wm1 + kc * w0 + kd * w1 + kg * wp0 + kh * wp1
+                                   : kf * wm0 + kh * wm1 + kd * w1 + kg * wp0 + kh * wp1;
+        const double dq0 = general ? de * qm0 + dg * qm1 + da * q0 + db * q1 + de * qp0 + df * qp1
+                                   : de * qm0 + dg * qm1 + da * q0 + de * qp0 + df * qp1;
+        const double dq1 = general ? df * qm0 + dh * qm1 + dc * q0 + dd * q1 + dg * qp0 + dh * qp1
+                                   : df * qm0 + dh * qm1 + dd * q1 + dg * qp0 + dh * qp1;
         f[1 + 2 * j] = thd2 * dq0 - ku0;
         f[2 + 2 * j] = thd2 * dq1 - ku1;
         if (f_lin) {
@@ -214,6 +224,17 @@ static inline double flexarm_k_forces(const flexarm_arm *arm, int N, const doubl
     f[0] = tau - 2.0 * thd * dqd;
     if (f_lin) f_lin[0] = tau;
     return s0 + s1;
+}
+
+/* The common case, no damping and the exact zeros of the uniform mesh's interior diagonal blocks (checked at
+ * init: cache.sparse_diag), runs a specialization with fewer operations. */
+static inline double flexarm_k_forces(const flexarm_arm *arm, int N, const double *restrict u,
+                                      const double *restrict ud, double tau, double *restrict f,
+                                      double *restrict f_lin)
+{
+    if (arm->cache.sparse_diag && arm->params.damping == 0.0)
+        return flexarm_k_forces_impl(arm, N, u, ud, tau, f, f_lin, 0);
+    return flexarm_k_forces_impl(arm, N, u, ud, tau, f, f_lin, 1);
 }
 
 /* s = q^T D q and r = qd^T D q (the two quadratic forms of m11 and its rate), O(N) as in flexarm_k_forces. */

@@ -144,6 +144,7 @@ static int build_cache(flexarm_arm *arm)
         status = FLEXARM_ERR_NOT_PD;
         goto done;
     }
+    c->schur = schur;
     c->schur_inv = 1.0 / schur;
     for (int j = 0; j < n; ++j) { /* dense inverse, column by column */
         memset(e, 0, sizeof(double) * (size_t)n);
@@ -162,6 +163,7 @@ static int build_cache(flexarm_arm *arm)
     md->stiffness_matrix(&arm->params, M);
     node_rows(M, n, c->kb);
     if (!rows_uniform(c->kb, N) || !rows_uniform(c->db, N)) status = FLEXARM_ERR_ARG;
+    c->sparse_diag = c->kb[5] == 0.0 && c->kb[6] == 0.0 && c->db[5] == 0.0 && c->db[6] == 0.0;
     /* parameters at the edge of double range can overflow the cache: refuse rather than compute garbage */
     if (status == FLEXARM_OK && !(all_finite(nq + 36 * N + nq + 2 * n + n * n, c->g) && isfinite(c->schur_inv) &&
                                   isfinite(c->g11) && isfinite(c->g12) && isfinite(c->g22)))

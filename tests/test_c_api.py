@@ -77,3 +77,15 @@ def test_status_names_cover_the_header():
     assert set(enum.values()) == set(STATUS)
     from flexarm.rt_report import STATUS_NAMES
     assert all(STATUS[k] == v for k, v in STATUS_NAMES.items())
+
+
+@pytest.mark.parametrize("N", [1, 2, 6])
+def test_specialized_and_general_forces_agree(N):
+    """The undamped specialization (structural zeros dropped) and the general path give the same dynamics:
+    a damping of 1e-300 s takes the general path and changes nothing measurable."""
+    rng = np.random.default_rng(20 + N)
+    fast = flexarm.Arm(N, flexarm.ArmParams.paper(m=0.2))
+    general = flexarm.Arm(N, flexarm.ArmParams.paper(m=0.2, damping=1e-300))
+    assert fast._arm.cache.sparse_diag == 1
+    X = rng.normal(size=(5, fast.nx)) * 0.05
+    np.testing.assert_array_equal(fast.state_derivative(X, 0.3), general.state_derivative(X, 0.3))
