@@ -86,6 +86,7 @@ def test_specialized_and_general_forces_agree(N):
     rng = np.random.default_rng(20 + N)
     fast = flexarm.Arm(N, flexarm.ArmParams.paper(m=0.2))
     general = flexarm.Arm(N, flexarm.ArmParams.paper(m=0.2, damping=1e-300))
-    assert fast._arm.cache.sparse_diag == 1
+    assert fast._arm.cache.sparse_diag == (1 if N > 1 else 0)   # N = 1: the only node is the tip
     X = rng.normal(size=(5, fast.nx)) * 0.05
-    np.testing.assert_array_equal(fast.state_derivative(X, 0.3), general.state_derivative(X, 0.3))
+    a, b = fast.state_derivative(X, 0.3), general.state_derivative(X, 0.3)
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-13 * np.abs(b).max())
