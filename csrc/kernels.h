@@ -17,13 +17,7 @@
 
 /* The per-step kernels are short, latency-bound sweeps over arrays written just before by scalar stores:
  * auto-vectorization there costs more (store-forwarding stalls) than it gains, so the extension is built with
- * -fno-tree-vectorize (build.py). The controller step is the exception: its (P e)_lower is a dense product
- * that vectorizes well, so it opts back in. Measured with `flexarm bench`; see README. */
-#if defined(__GNUC__) && !defined(__clang__)
-#define FLEXARM_VECTORIZE __attribute__((optimize("tree-vectorize")))
-#else
-#define FLEXARM_VECTORIZE
-#endif
+ * -fno-tree-vectorize (build.py). Measured with `flexarm bench`; see README. */
 
 /* a . b with four partial sums: a short dependency chain instead of one of length n */
 static inline double flexarm_k_dot(int n, const double *restrict a, const double *restrict b)
