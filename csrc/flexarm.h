@@ -128,7 +128,8 @@ void flexarm_arm_free(flexarm_arm *arm);
 int flexarm_minv_apply(const flexarm_arm *arm, const double *u, const double *v, double *out);
 int flexarm_accel(const flexarm_arm *arm, const double *u, const double *ud, double tau, double *udd);
 int flexarm_state_derivative(const flexarm_arm *arm, const double *x, double tau, double *xdot);
-/* One classic RK4 step of length dt [s] with tau held; x_out may alias x; work: 5 nx doubles. */
+/* One classic RK4 step of length dt [s] with tau held (second-order form: only accelerations are computed);
+ * x_out may alias x; work: 5 nx doubles. */
 int flexarm_rk4_step(const flexarm_arm *arm, const double *x, double tau, double dt, double *x_out, double *work);
 /* The same with tau given for the first stage and recomputed by law(ctx, x_stage, &tau) at the other three
  * when law is not NULL (continuous control). */

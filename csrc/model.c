@@ -229,28 +229,46 @@ int flexarm_state_derivative(const flexarm_arm *arm, const double *x, double tau
     return arm->model->state_derivative(arm, x, tau, xdot);
 }
 
+/* Classic RK4 written for the second-order system x = [u, ud], xdot = [ud, accel(u, ud)]: the stage
+ * derivatives of u are the stage velocities themselves, so only accelerations are computed and nothing is
+ * copied. work: a1..a4 (n each), then the stage states x2, x3, x4 (nx each) = 5 nx. */
 int flexarm_rk4_step_law(const flexarm_arm *arm, const double *x, double tau, flexarm_stage_law law, void *ctx,
                          double dt, double *x_out, double *work)
 {
     const flexarm_model *md = arm->model;
-    const int nx = md->nx;
-    double *k1 = work, *k2 = k1 + nx, *k3 = k2 + nx, *k4 = k3 + nx, *xs = k4 + nx;
+    const int n = md->n;
+    const double *u = x, *ud = x + n;
+    double *a1 = work, *a2 = a1 + n, *a3 = a2 + n, *a4 = a3 + n;
+    double *x2 = a4 + n, *x3 = x2 + 2 * n, *x4 = x3 + 2 * n;
+    const double h2 = 0.5 * dt;
     int status;
-    if ((status = md->state_derivative(arm, x, tau, k1)) != FLEXARM_OK) return status;
-    for (int i = 0; i < nx; ++i) xs[i] = x[i] + 0.5 * dt * k1[i];
-    if (law && (status = law(ctx, xs, &tau)) != FLEXARM_OK) return status;
-    if ((status = md->state_derivative(arm, xs, tau, k2)) != FLEXARM_OK) return status;
-    for (int i = 0; i < nx; ++i) xs[i] = x[i] + 0.5 * dt * k2[i];
-    if (law && (status = law(ctx, xs, &tau)) != FLEXARM_OK) return status;
-    if ((status = md->state_derivative(arm, xs, tau, k3)) != FLEXARM_OK) return status;
-    for (int i = 0; i < nx; ++i) xs[i] = x[i] + dt * k3[i];
-    if (law && (status = law(ctx, xs, &tau)) != FLEXARM_OK) return status;
-    if ((status = md->state_derivative(arm, xs, tau, k4)) != FLEXARM_OK) return status;
+    if ((status = md->accel(arm, u, ud, tau, a1)) != FLEXARM_OK) return status;
+    for (int i = 0; i < n; ++i) {
+        x2[i] = u[i] + h2 * ud[i];
+        x2[n + i] = ud[i] + h2 * a1[i];
+    }
+    if (law && (status = law(ctx, x2, &tau)) != FLEXARM_OK) return status;
+    if ((status = md->accel(arm, x2, x2 + n, tau, a2)) != FLEXARM_OK) return status;
+    for (int i = 0; i < n; ++i) {
+        x3[i] = u[i] + h2 * x2[n + i];
+        x3[n + i] = ud[i] + h2 * a2[i];
+    }
+    if (law && (status = law(ctx, x3, &tau)) != FLEXARM_OK) return status;
+    if ((status = md->accel(arm, x3, x3 + n, tau, a3)) != FLEXARM_OK) return status;
+    for (int i = 0; i < n; ++i) {
+        x4[i] = u[i] + dt * x3[n + i];
+        x4[n + i] = ud[i] + dt * a3[i];
+    }
+    if (law && (status = law(ctx, x4, &tau)) != FLEXARM_OK) return status;
+    if ((status = md->accel(arm, x4, x4 + n, tau, a4)) != FLEXARM_OK) return status;
     const double h6 = dt / 6.0;
     int finite = 1;
-    for (int i = 0; i < nx; ++i) {
-        x_out[i] = x[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-        finite &= isfinite(x_out[i]);
+    for (int i = 0; i < n; ++i) { /* element-wise, so x_out may alias x */
+        const double un = u[i] + h6 * (ud[i] + 2.0 * (x2[n + i] + x3[n + i]) + x4[n + i]);
+        const double udn = ud[i] + h6 * (a1[i] + 2.0 * (a2[i] + a3[i]) + a4[i]);
+        x_out[i] = un;
+        x_out[n + i] = udn;
+        finite &= isfinite(un) & isfinite(udn);
     }
     return finite ? FLEXARM_OK : FLEXARM_ERR_NONFINITE;
 }
