@@ -153,10 +153,10 @@ static inline int flexarm_k_minv(const flexarm_arm *arm, int N, int dense, doubl
 /* Generalized forces f = b tau - C(u, ud) ud - K (u + beta ud) and s = q^T D q, O(N) in one pass over the
  * nodes: C ud = [2 thd (Dq . qd), -thd^2 Dq] (Christoffel form; only m11 depends on q), K and D block
  * tridiagonal with the same blocks at every node of the uniform mesh but the tip (checked at init), so the
- * 2 x 12 coefficients stay in registers. f_lin (nullable) gets b tau - K (u + beta ud). */
+ * 2 x 12 coefficients stay in registers. */
 static inline double flexarm_k_forces_impl(const flexarm_arm *arm, int N, const double *restrict u,
                                            const double *restrict ud, double tau, double *restrict f,
-                                           double *restrict f_lin, const int general)
+                                           const int general)
 {
     const flexarm_cache *c = &arm->cache;
     const double beta = general ? arm->params.damping : 0.0, thd = ud[0], thd2 = thd * thd;
@@ -185,10 +185,6 @@ static inline double flexarm_k_forces_impl(const flexarm_arm *arm, int N, const 
                                    : df * qm0 + dh * qm1 + dd * q1 + dg * qp0 + dh * qp1;
         f[1 + 2 * j] = thd2 * dq0 - ku0;
         f[2 + 2 * j] = thd2 * dq1 - ku1;
-        if (f_lin) {
-            f_lin[1 + 2 * j] = -ku0;
-            f_lin[2 + 2 * j] = -ku1;
-        }
         s0 += q0 * dq0;
         s1 += q1 * dq1;
         r0 += qd[2 * j] * dq0;
@@ -205,10 +201,6 @@ static inline double flexarm_k_forces_impl(const flexarm_arm *arm, int N, const 
         const double dq1 = (df * qm0 + dh * qm1) + (DT[2] * q0 + DT[3] * q1);
         f[1 + 2 * j] = thd2 * dq0 - ku0;
         f[2 + 2 * j] = thd2 * dq1 - ku1;
-        if (f_lin) {
-            f_lin[1 + 2 * j] = -ku0;
-            f_lin[2 + 2 * j] = -ku1;
-        }
         s0 += q0 * dq0;
         s1 += q1 * dq1;
         r0 += qd[2 * j] * dq0;
@@ -216,19 +208,17 @@ static inline double flexarm_k_forces_impl(const flexarm_arm *arm, int N, const 
     }
     const double dqd = r0 + r1;
     f[0] = tau - 2.0 * thd * dqd;
-    if (f_lin) f_lin[0] = tau;
     return s0 + s1;
 }
 
 /* The common case, no damping and the exact zeros of the uniform mesh's interior diagonal blocks (checked at
  * init: cache.sparse_diag), runs a specialization with fewer operations. */
 static inline double flexarm_k_forces(const flexarm_arm *arm, int N, const double *restrict u,
-                                      const double *restrict ud, double tau, double *restrict f,
-                                      double *restrict f_lin)
+                                      const double *restrict ud, double tau, double *restrict f)
 {
     if (arm->cache.sparse_diag && arm->params.damping == 0.0)
-        return flexarm_k_forces_impl(arm, N, u, ud, tau, f, f_lin, 0);
-    return flexarm_k_forces_impl(arm, N, u, ud, tau, f, f_lin, 1);
+        return flexarm_k_forces_impl(arm, N, u, ud, tau, f, 0);
+    return flexarm_k_forces_impl(arm, N, u, ud, tau, f, 1);
 }
 
 /* s = q^T D q and r = qd^T D q (the two quadratic forms of m11 and its rate), O(N) as in flexarm_k_forces. */

@@ -114,7 +114,7 @@ int {pre}minv_apply_dense(const flexarm_arm *arm, double s, double m, const doub
 int {pre}accel(const flexarm_arm *arm, const double *u, const double *ud, double tau, double *udd)
 {{
     double f[{PRE}NQ];
-    const double s = flexarm_k_forces(arm, {N}, u, ud, tau, f, NULL);
+    const double s = flexarm_k_forces(arm, {N}, u, ud, tau, f);
     return flexarm_k_minv(arm, {N}, arm->minv_method == FLEXARM_MINV_DENSE, s, arm->params.m, f, udd);
 }}
 
